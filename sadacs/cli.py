@@ -1,0 +1,114 @@
+"""Command line: ``sadacs modes|simulate|reference|compare|linearize|gate|sweep``.
+
+The contract is ``../shared/SCENARIOS.md`` (README: "Command line"). A scenario or override
+that breaks the contract is refused before any work, naming the file, the key and the reason
+(exit code 2).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="scenario TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key of the file (TOML value); repeatable")
+    p.add_argument("--cache-dir", default=None,
+                   help="reduction/mode cache (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
+
+
+def _cache(args):
+    if args.cache_dir is None:
+        return None
+    return False if args.cache_dir.lower() == "none" else Path(args.cache_dir)
+
+
+def _parse_angles(system, items: list[str]) -> np.ndarray:
+    angles = system.initial_angles()
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"--angles {item!r}: expected HINGE=a1,a2,a3 (rad)")
+        name, vals = item.split("=", 1)
+        try:
+            h = system.hinge_index(name)
+        except StopIteration:
+            raise SystemExit(f"--angles: unknown hinge {name!r} "
+                             f"(hinges: {[x.name for x in system.hinges]})") from None
+        try:
+            v = [float(x) for x in vals.split(",")]
+        except ValueError:
+            raise SystemExit(f"--angles {item!r}: angles must be numbers (rad)") from None
+        if len(v) != 3:
+            raise SystemExit(f"--angles {item!r}: give three angles a1,a2,a3 (rad)")
+        angles[h] = v
+    return angles
+
+
+def cmd_modes(args) -> int:
+    from .merge import merge
+    from .modes import system_modes
+    from .scenario import load_scenario
+    from .system import build_system
+
+    sc = load_scenario(args.file, args.overrides)
+    system = build_system(sc, _cache(args))
+    comps = {}
+    for b, c in zip(sc.bodies, system.comps):
+        comps.setdefault(b.component, {
+            "nodes": int(c.n_nodes), "mass": float(c.mass), "com": c.com.tolist(),
+            "inertia": c.inertia.tolist(), "fixed_interface_hz": c.fixed_interface_hz.tolist(),
+            "rigid": bool(c.rigid), "coordinates": int(c.n)})
+    angles = _parse_angles(system, args.angles)
+    merged = merge(system, angles, springs=True)
+    m = system_modes(merged, system, cutoff_hz=sc.solver.cutoff_hz, count=sc.solver.retained_modes)
+    out = {"components": comps,
+           "system": {"rigid_modes": int(m.n_rigid), "flexible_hz": m.hz.tolist(),
+                      "retained": int(m.retained), "merged_coordinates": int(merged.nx),
+                      "angles": {h.name: angles[i].tolist() for i, h in enumerate(system.hinges)}}}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"scenario {sc.name}: {len(sc.bodies)} bodies, {len(sc.hinges)} hinges")
+        for name, c in comps.items():
+            kind = "rigid" if c["rigid"] else f"{c['nodes']} nodes"
+            print(f"  component {name}: {kind}, mass {c['mass']:.6g} kg, com {np.round(c['com'], 6).tolist()}")
+            if c["fixed_interface_hz"]:
+                print("    fixed-interface Hz: " + ", ".join(f"{f:.4g}" for f in c["fixed_interface_hz"]))
+        s = out["system"]
+        print(f"  system: {s['merged_coordinates']} merged coordinates, {s['rigid_modes']} rigid modes, "
+              f"{s['retained']} retained (cutoff {sc.solver.cutoff_hz} Hz)")
+        print("    flexible Hz: " + ", ".join(f"{f:.4g}" for f in s["flexible_hz"][:20])
+              + (" ..." if len(s["flexible_hz"]) > 20 else ""))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .scenario import ScenarioError
+
+    ap = argparse.ArgumentParser(prog="sadacs", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("modes", help="component and system modes at the initial configuration")
+    _add_common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--angles", action="append", default=[], metavar="HINGE=a1,a2,a3",
+                   help="evaluate at these Euler angles (rad) instead of the initial ones")
+    p.set_defaults(func=cmd_modes)
+
+    args = ap.parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # geometric refusals (gimbal lock, patches...) found while building
+        print(f"error: {args.file}: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

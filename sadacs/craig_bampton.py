@@ -1,0 +1,302 @@
+"""Craig-Bampton component reduction (paper eqs 1-3) and the reduced component type.
+
+For a flexible component with interfaces 1..m (rigid spiders, 6 DOF each at a reference point):
+
+* slave nodes S (all spider nodes) follow their interface rigidly: ``d_S = T q_C`` with
+  ``T`` rows ``[I, -skew(x_n - p_i)]``;
+* interior DOFs I: ``d_I = Phi q_F + Psi q_C`` with constraint modes
+  ``Psi = -K_II^-1 K_IS T`` (static shapes of unit interface motions, eq 1) and fixed-interface
+  modes ``Phi`` (all interfaces clamped, mass-normalised, the lowest ``n_F`` kept).
+
+Reduced coordinates ``z = [q_F (n_F); q_C (6 m)]``; ``q_C`` block i is interface i's motion
+``[u (3) m, theta (3) rad]`` at its reference point, component axes. Then (eqs 2, 3)
+``M_FF = I``, ``K_FF = diag(omega^2)``, ``K_FC = 0``, ``M_FC``, ``M_CC``, ``K_CC`` full; with one
+interface the constraint modes are the rigid motions and ``K_CC = 0``.
+
+A rigid component reduces to the 6 coordinates of its rigid motion at the component origin
+(``n_F = 0``); its interfaces and sensors are rigid transports of it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .components import (FEComponent, RigidComponentModel, mass_properties_from_rigid_mass,
+                         rigid_mass_matrix, rigid_modes, transport)
+
+CACHE_VERSION = "cb-1"
+
+
+@dataclass(frozen=True)
+class ReducedComponent:
+    """A component in reduced coordinates ``z`` (n,).
+
+    M, K : (n, n) kg / N/m (mixed units per coordinate).
+    n_fixed : n_F, number of fixed-interface modes (0 for rigid components).
+    omega_fixed : (n_F,) rad/s, fixed-interface natural frequencies.
+    interface_names, interface_points (m, 3) m.
+    interface_maps : (m, 6, n): interface motion [u, theta] at its reference point = map @ z.
+    sensor_names, sensor_points (s, 3) m.
+    sensor_maps : (s, 6, n): least-squares rigid fit [u, theta] of the sensor patch, at the
+        sensor point, = map @ z (rigid components: the rigid transport).
+    mass kg, com (3,) m, inertia (3, 3) kg m^2 about the com: exact rigid properties.
+    shapes : (3N, n) or None: full nodal shapes of the coordinates (for the Exudyn reference).
+    n_nodes : N (0 for a rigid component).
+    rigid : bool.
+    """
+    name: str
+    M: np.ndarray
+    K: np.ndarray
+    n_fixed: int
+    omega_fixed: np.ndarray
+    interface_names: tuple[str, ...]
+    interface_points: np.ndarray
+    interface_maps: np.ndarray
+    sensor_names: tuple[str, ...]
+    sensor_points: np.ndarray
+    sensor_maps: np.ndarray
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    n_nodes: int
+    rigid: bool
+    shapes: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.M.shape[0]
+
+    def interface_index(self, name: str) -> int:
+        return self.interface_names.index(name)
+
+    def sensor_index(self, name: str) -> int:
+        return self.sensor_names.index(name)
+
+    @property
+    def fixed_interface_hz(self) -> np.ndarray:
+        return self.omega_fixed / (2 * np.pi)
+
+
+def _fit_operator(points: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """(6, 3k) least-squares rigid fit of nodal displacements of ``points`` (k, 3):
+    returns [u at ``at``, theta] minimising sum |u_i - (u_c + theta x r_i)|^2."""
+    k = points.shape[0]
+    c = points.mean(axis=0)
+    r = points - c
+    A = (r * r).sum() * np.eye(3) - r.T @ r
+    Ainv = np.linalg.pinv(A)
+    F = np.zeros((6, 3 * k))
+    for i in range(k):
+        F[:3, 3 * i:3 * i + 3] = np.eye(3) / k
+        rx = np.array([[0, -r[i, 2], r[i, 1]], [r[i, 2], 0, -r[i, 0]], [-r[i, 1], r[i, 0], 0]])
+        F[3:, 3 * i:3 * i + 3] = Ainv @ rx
+    # transport from the centroid to the requested point: u_at = u_c + theta x (at - c)
+    d = np.asarray(at, float) - c
+    Dx = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+    F[:3] -= Dx @ F[3:]
+    return F
+
+
+def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedComponent:
+    """Craig-Bampton reduction of a finite-element component (our own, scipy sparse)."""
+    n_nodes = comp.n_nodes
+    ndof = 3 * n_nodes
+    m = len(comp.interfaces)
+    n_c = 6 * m
+    is_slave = np.zeros(ndof, dtype=bool)
+    # T: slave DOFs (in slave order) x constraint coordinates
+    slave_dofs, rows, cols, vals = [], [], [], []
+    r0 = 0
+    for i, itf in enumerate(comp.interfaces):
+        for node in itf.nodes:
+            x = comp.nodes[node] - itf.point
+            dofs = 3 * node + np.arange(3)
+            slave_dofs.extend(dofs)
+            is_slave[dofs] = True
+            # u = u_i + theta_i x x  ->  [I, -skew(x)]
+            blk = np.hstack([np.eye(3), -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])])
+            rr, cc = np.nonzero(blk)
+            rows.extend(r0 + rr)
+            cols.extend(6 * i + cc)
+            vals.extend(blk[rr, cc])
+            r0 += 3
+    slave_dofs = np.asarray(slave_dofs)
+    interior = np.flatnonzero(~is_slave)
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(len(slave_dofs), n_c))
+
+    K, M = comp.K.tocsr(), comp.M.tocsr()
+    K_II = K[interior][:, interior].tocsc()
+    M_II = M[interior][:, interior].tocsc()
+    K_IS = K[interior][:, slave_dofs]
+    M_IS = M[interior][:, slave_dofs]
+    K_SS = K[slave_dofs][:, slave_dofs]
+    M_SS = M[slave_dofs][:, slave_dofs]
+
+    lu = spla.splu(K_II)
+    KIB = (K_IS @ T).toarray()
+    Psi = -lu.solve(KIB)                                   # (nI, n_c)
+
+    n_f = int(comp.fixed_interface_modes)
+    n_f = min(n_f, len(interior) - 1)
+    if n_f > 0:
+        op = spla.LinearOperator(K_II.shape, matvec=lu.solve, dtype=float)
+        w2, Phi = spla.eigsh(K_II, k=n_f, M=M_II, sigma=0.0, which="LM", OPinv=op)
+        order = np.argsort(w2)
+        w2, Phi = w2[order], Phi[:, order]
+        # mass-normalise (eigsh returns M-orthonormal vectors; renormalise for rounding)
+        Phi /= np.sqrt(np.einsum("ij,ij->j", Phi, M_II @ Phi))
+        w2 = np.maximum(w2, 0.0)
+    else:
+        w2, Phi = np.zeros(0), np.zeros((len(interior), 0))
+
+    Td = T.toarray()
+    MPsi = M_II @ Psi + M_IS @ Td                          # M_I,* applied to constraint shapes
+    M_CC = Td.T @ (M_SS @ Td + M_IS.T @ Psi) + Psi.T @ MPsi
+    K_CC = Td.T @ (K_SS @ Td + K_IS.T @ Psi)
+    M_FC = Phi.T @ MPsi
+    n = n_f + n_c
+    Mr = np.zeros((n, n))
+    Kr = np.zeros((n, n))
+    Mr[:n_f, :n_f] = np.eye(n_f)
+    Mr[:n_f, n_f:] = M_FC
+    Mr[n_f:, :n_f] = M_FC.T
+    Mr[n_f:, n_f:] = 0.5 * (M_CC + M_CC.T)
+    Kr[:n_f, :n_f] = np.diag(w2)
+    Kr[n_f:, n_f:] = 0.5 * (K_CC + K_CC.T)
+
+    # full nodal shapes, only rows that are needed (sensors) unless asked for all
+    pos_I = np.full(ndof, -1)
+    pos_I[interior] = np.arange(len(interior))
+    pos_S = np.full(ndof, -1)
+    pos_S[slave_dofs] = np.arange(len(slave_dofs))
+
+    def shapes_at(dofs: np.ndarray) -> np.ndarray:
+        """Nodal values (len(dofs), n) of the reduced coordinates' shapes at the given DOFs."""
+        out = np.zeros((len(dofs), n))
+        i_rows = np.flatnonzero(pos_I[dofs] >= 0)
+        s_rows = np.flatnonzero(pos_S[dofs] >= 0)
+        out[i_rows, :n_f] = Phi[pos_I[dofs[i_rows]]]
+        out[i_rows, n_f:] = Psi[pos_I[dofs[i_rows]]]
+        out[s_rows, n_f:] = Td[pos_S[dofs[s_rows]]]
+        return out
+
+    imaps = np.zeros((m, 6, n))
+    for i in range(m):
+        imaps[i, :, n_f + 6 * i:n_f + 6 * i + 6] = np.eye(6)
+    smaps = np.zeros((len(comp.sensors), 6, n))
+    for s, sen in enumerate(comp.sensors):
+        dofs = (3 * sen.nodes[:, None] + np.arange(3)).ravel()
+        smaps[s] = _fit_operator(comp.nodes[sen.nodes], sen.point) @ shapes_at(dofs)
+
+    G = rigid_modes(comp.nodes)
+    mass, com, inertia = mass_properties_from_rigid_mass(G.T @ (M @ G))
+    shapes = shapes_at(np.arange(ndof)) if keep_shapes else None
+    return ReducedComponent(
+        comp.name, Mr, Kr, n_f, np.sqrt(w2),
+        tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
+        tuple(s.name for s in comp.sensors),
+        np.array([s.point for s in comp.sensors]).reshape(-1, 3), smaps,
+        mass, com, inertia, n_nodes, False, shapes)
+
+
+def reduce_rigid(comp: RigidComponentModel) -> ReducedComponent:
+    """A rigid component in its 6 rigid coordinates [u, theta] at the component origin."""
+    M = rigid_mass_matrix(comp.mass, comp.com, comp.inertia)
+    imaps = np.array([transport(i.point) for i in comp.interfaces]).reshape(-1, 6, 6)
+    smaps = np.array([transport(s.point) for s in comp.sensors]).reshape(-1, 6, 6)
+    return ReducedComponent(
+        comp.name, M, np.zeros((6, 6)), 0, np.zeros(0),
+        tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
+        tuple(s.name for s in comp.sensors), np.array([s.point for s in comp.sensors]).reshape(-1, 3),
+        smaps, comp.mass, comp.com.copy(), comp.inertia.copy(), 0, True, None)
+
+
+# ---------------------------------------------------------------------------------------------
+# on-disk cache of reductions: npz without pickle, keyed by a hash of the inputs
+# ---------------------------------------------------------------------------------------------
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("SADACS_CACHE_DIR", Path.home() / ".cache" / "sadacs"))
+
+
+def reduction_key(comp: FEComponent) -> str:
+    """Hash of everything that determines the reduction: mesh spec or matrices, material,
+    interface and sensor node sets, mode count, code version."""
+    h = hashlib.sha256()
+    h.update(CACHE_VERSION.encode())
+    if comp.spec:
+        h.update(json.dumps(comp.spec, sort_keys=True, default=str).encode())
+    else:
+        for A in (comp.M, comp.K):
+            A = A.tocsr()
+            for arr in (A.indptr, A.indices, A.data):
+                h.update(np.ascontiguousarray(arr).tobytes())
+        h.update(np.ascontiguousarray(comp.nodes).tobytes())
+    h.update(str(comp.fixed_interface_modes).encode())
+    for group in (comp.interfaces, comp.sensors):
+        for s in group:
+            h.update(s.name.encode())
+            h.update(np.ascontiguousarray(s.point, dtype=float).tobytes())
+            h.update(np.ascontiguousarray(s.nodes, dtype=np.int64).tobytes())
+    return h.hexdigest()[:32]
+
+
+_FIELDS = ("M", "K", "omega_fixed", "interface_points", "interface_maps", "sensor_points",
+           "sensor_maps", "com", "inertia")
+
+
+def save_reduced(path: Path, rc: ReducedComponent) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f: getattr(rc, f) for f in _FIELDS}
+    arrays["meta"] = np.array(json.dumps({
+        "name": rc.name, "n_fixed": rc.n_fixed, "interface_names": rc.interface_names,
+        "sensor_names": rc.sensor_names, "mass": rc.mass, "n_nodes": rc.n_nodes, "rigid": rc.rigid}))
+    if rc.shapes is not None:
+        arrays["shapes"] = rc.shapes
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)   # atomic: an interrupted run never leaves a half-written entry
+
+
+def load_reduced(path: Path) -> ReducedComponent:
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        kw = {f: z[f] for f in _FIELDS}
+        shapes = z["shapes"] if "shapes" in z.files else None
+    return ReducedComponent(
+        name=meta["name"], n_fixed=meta["n_fixed"], interface_names=tuple(meta["interface_names"]),
+        sensor_names=tuple(meta["sensor_names"]), mass=meta["mass"], n_nodes=meta["n_nodes"],
+        rigid=meta["rigid"], shapes=shapes, **kw)
+
+
+def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes: bool = False,
+                  stats: dict | None = None) -> ReducedComponent:
+    """:func:`reduce_component` through the on-disk cache (``cache_dir=False`` disables it)."""
+    if cache_dir is False:
+        return reduce_component(comp, keep_shapes)
+    cache_dir = Path(cache_dir) if cache_dir else default_cache_dir()
+    path = cache_dir / f"{comp.name}-{reduction_key(comp)}{'-s' if keep_shapes else ''}.npz"
+    if path.exists():
+        try:
+            rc = load_reduced(path)
+            if stats is not None:
+                stats["cache_hits"] = stats.get("cache_hits", 0) + 1
+            return rc
+        except Exception:  # a corrupt entry is recomputed, never trusted
+            path.unlink(missing_ok=True)
+    rc = reduce_component(comp, keep_shapes)
+    if stats is not None:
+        stats["reductions"] = stats.get("reductions", 0) + 1
+    try:
+        save_reduced(path, rc)
+    except OSError:
+        pass
+    return rc

@@ -1,0 +1,205 @@
+"""Structural merge of the component models at a gimbal configuration (paper eqs 14-20).
+
+Merged coordinates ``x`` (nx,), laid out in tree order:
+
+    x = [ z_root ;  for each non-root body b (parents first): dtheta_h (free axes of its
+          inboard hinge h) ; z_b without its inboard-interface block ]
+
+* ``z_b`` are body b's reduced (Craig-Bampton) coordinates in its own component frame (the
+  paper's body structural frame: off-nominal bodies keep their modal data, fig. 2).
+* ``dtheta_h`` are the small flexible rotations about the free gimbal axes of hinge h: the
+  paper's separate p and q freedoms ``r_cpf``, ``r_cqf`` of eq 17 enter only through their
+  difference, the flexible gimbal angle.
+* The inboard-interface block of a flexible q body (or all 6 coordinates of a rigid one) is
+  not an unknown: compatibility (eq 17) gives it from the p body's port motion and dtheta_h.
+
+Compatibility at hinge h, p port motion ``m_p = [u_p, theta_p]`` (p component frame):
+``m_q = blockdiag(C, C) m_p + [0; q_triad Qi[:, free]] dtheta_h`` with
+``C = R_{q<-p} = q_triad T321 p_triad^T`` (eqs 4, 9, 12-15: translations and locked rotations
+shared, free rotations differ by the gimbal freedom expressed in the gimbal basis). This is the
+paper's transformation to gimbal bases followed by the selector [II] of eq 20, written as a
+sparse map ``z_b = L_b x`` per body, so that ``M = sum_b L_b^T M_b L_b`` (likewise K and
+loads ``f_x = sum_b L_b^T f_b``) is index bookkeeping plus 6x6 blocks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .components import transport
+from .gimbal import Qi_matrix, check_regular, euler_matrix
+from .system import System
+
+
+@dataclass(frozen=True)
+class Merged:
+    """The merged (component-mode) model at one configuration.
+
+    angles : (n_hinges, 3) rad, the configuration of the merge.
+    M, K : (nx, nx) dense, symmetric. K includes gimbal springs only if asked for.
+    L : per body, csr (n_b, nx): z_b = L[b] @ x.
+    theta_index : (n_free,) int, position in x of each free axis' flexible angle (global order).
+    rigid_basis : (nx, 6 + n_free): linearised rigid motions (root translations, rotations
+        about root-frame axes at the root origin, then a unit rotation of each free axis).
+    C_qp : per hinge (3, 3), R_{q <- p} between the component frames.
+    """
+    angles: np.ndarray
+    M: np.ndarray
+    K: np.ndarray
+    L: tuple
+    theta_index: np.ndarray
+    rigid_basis: np.ndarray
+    C_qp: tuple
+    springs: bool
+
+    @property
+    def nx(self) -> int:
+        return self.M.shape[0]
+
+
+def _block6(C: np.ndarray) -> np.ndarray:
+    B = np.zeros((6, 6))
+    B[:3, :3] = C
+    B[3:, 3:] = C
+    return B
+
+
+def hinge_rotation(system: System, h: int, angles: np.ndarray) -> np.ndarray:
+    """R_{q <- p} (3, 3) between the component frames of hinge h's bodies at ``angles`` (3,)."""
+    hd = system.hinges[h]
+    R_pq = hd.p_triad @ euler_matrix(hd.axes, angles) @ hd.q_triad.T   # R_{p <- q}
+    return R_pq.T
+
+
+def layout(system: System):
+    """Configuration-independent index bookkeeping: offsets of each body's independent block."""
+    offsets = {}
+    theta_index = np.zeros(system.n_free, dtype=int)
+    nx = 0
+    for b in system.order:
+        comp = system.comps[b]
+        h = system.hinge_of[b]
+        if h < 0:
+            offsets[b] = (nx, np.arange(comp.n), np.zeros(0, int))
+            nx += comp.n
+            continue
+        hd = system.hinges[h]
+        for a in range(3):
+            if hd.free[a]:
+                theta_index[hd.free_index[a]] = nx
+                nx += 1
+        if comp.rigid:
+            dep = np.arange(6)
+        else:
+            j = hd.inboard
+            dep = comp.n_fixed + 6 * j + np.arange(6)
+        indep = np.setdiff1d(np.arange(comp.n), dep)
+        offsets[b] = (nx, indep, dep)
+        nx += len(indep)
+    return offsets, theta_index, nx
+
+
+def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
+          check: bool = True) -> Merged:
+    """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles)."""
+    angles = system.initial_angles() if angles is None else np.asarray(angles, float).reshape(-1, 3)
+    offsets, theta_index, nx = layout(system)
+    L = [None] * system.n_bodies
+    C_qp = [None] * len(system.hinges)
+    for b in system.order:
+        comp = system.comps[b]
+        start, indep, dep = offsets[b]
+        h = system.hinge_of[b]
+        sel = sp.csr_matrix((np.ones(len(indep)), (indep, start + np.arange(len(indep)))),
+                            shape=(comp.n, nx))
+        if h < 0:
+            L[b] = sel
+            continue
+        hd = system.hinges[h]
+        if check:
+            check_regular(hd.name, hd.sequence, angles[h], hd.free)
+        C = hinge_rotation(system, h, angles[h])
+        C_qp[h] = C
+        pcomp = system.comps[hd.p_body]
+        W = sp.csr_matrix(pcomp.interface_maps[hd.port]) @ L[hd.p_body]      # p port motion (6, nx)
+        V = sp.csr_matrix(_block6(C)) @ W                                     # in the q frame
+        free = np.flatnonzero(hd.free)
+        if len(free):
+            G = np.zeros((6, len(free)))
+            G[3:] = hd.q_triad @ Qi_matrix(hd.axes, angles[h])[:, free]
+            cols = theta_index[hd.free_index[free]]
+            V = V + sp.csr_matrix((G.ravel(), (np.repeat(np.arange(6), len(free)), np.tile(cols, 6))),
+                                  shape=(6, nx))
+        if comp.rigid:
+            # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
+            V = sp.csr_matrix(transport(-comp.interface_points[hd.inboard])) @ V
+        Dep = sp.csr_matrix((np.ones(6), (dep, np.arange(6))), shape=(comp.n, 6))
+        L[b] = (sel + Dep @ V).tocsr()
+
+    M = np.zeros((nx, nx))
+    K = np.zeros((nx, nx))
+    for b in range(system.n_bodies):
+        Lb = L[b]
+        M += Lb.T @ (system.comps[b].M @ Lb)
+        if not system.comps[b].rigid:
+            K += Lb.T @ (system.comps[b].K @ Lb)
+    M = np.asarray(0.5 * (M + M.T))
+    K = np.asarray(0.5 * (K + K.T))
+    if springs:
+        for hd in system.hinges:
+            for a in np.flatnonzero(hd.free):
+                K[theta_index[hd.free_index[a]], theta_index[hd.free_index[a]]] += hd.stiffness[a]
+    R = rigid_basis(system, L, theta_index, nx, angles)
+    return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs)
+
+
+def rigid_body_motions(system: System, angles: np.ndarray, root_motion: np.ndarray,
+                       dtheta: np.ndarray) -> list[np.ndarray]:
+    """Linearised rigid motion [u, theta] (6,) of each body at its component origin, in its
+    component frame, for a root motion (6,) at the root origin and free-axis rotations (n_free,)."""
+    mot = [None] * system.n_bodies
+    mot[system.order[0]] = np.asarray(root_motion, float)
+    for b in system.order[1:]:
+        hd = system.hinges[system.hinge_of[b]]
+        pcomp, comp = system.comps[hd.p_body], system.comps[b]
+        m_port = transport(pcomp.interface_points[hd.port]) @ mot[hd.p_body]
+        C = hinge_rotation(system, system.hinge_of[b], angles[system.hinge_of[b]])
+        m_q = _block6(C) @ m_port
+        free = np.flatnonzero(hd.free)
+        if len(free):
+            m_q[3:] += hd.q_triad @ Qi_matrix(hd.axes, angles[system.hinge_of[b]])[:, free] @ dtheta[hd.free_index[free]]
+        mot[b] = transport(-comp.interface_points[hd.inboard]) @ m_q
+    return mot
+
+
+def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
+    """Reduced coordinates z (n,) of a body moving rigidly by ``motion`` [u, theta] at its origin."""
+    if comp.rigid:
+        return motion.copy()
+    z = np.zeros(comp.n)
+    for i, p in enumerate(comp.interface_points):
+        z[comp.n_fixed + 6 * i: comp.n_fixed + 6 * i + 6] = transport(p) @ motion
+    return z
+
+
+def rigid_basis(system: System, L, theta_index, nx, angles) -> np.ndarray:
+    """(nx, 6 + n_free) linearised rigid modes in merged coordinates."""
+    offsets, _, _ = layout(system)
+    nr = 6 + system.n_free
+    R = np.zeros((nx, nr))
+    for k in range(nr):
+        root = np.zeros(6)
+        dth = np.zeros(system.n_free)
+        if k < 6:
+            root[k] = 1.0
+        else:
+            dth[k - 6] = 1.0
+        mot = rigid_body_motions(system, angles, root, dth)
+        for b in system.order:
+            z = body_coordinates_of_rigid_motion(system.comps[b], mot[b])
+            start, indep, _ = offsets[b]
+            R[start:start + len(indep), k] = z[indep]
+        R[theta_index, k] = dth
+    return R

@@ -1,0 +1,149 @@
+"""The system: a scenario with its components built and reduced, its tree laid out.
+
+``build_system(scenario)`` does the configuration-independent work once (FE assembly and
+Craig-Bampton reduction through the cache, tree order, hinge frames, free-axis numbering,
+the rigid tree for the RB solver). Everything that depends on gimbal angles (merge, modes)
+takes this object and a configuration.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .components import box_component, rigid_component
+from .craig_bampton import ReducedComponent, reduce_cached, reduce_rigid
+from .gimbal import sequence_axes
+from .rotations import quat_to_matrix
+from .scenario import BoxComponent, Scenario
+
+
+@dataclass(frozen=True)
+class HingeData:
+    """A hinge in array form.
+
+    p_body, q_body : body indices (inboard, outboard).
+    port : interface index on the p body; inboard : interface index on the q body.
+    p_triad : (3, 3) R_{p <- ptriad}; q_triad : (3, 3) R_{q <- qtriad} (component frames).
+    axes : (3,) zero-based Euler axes; free : (3,) bool.
+    angles, rates : (3,) rad, rad/s initial values; stiffness, damping : (3,) per axis.
+    free_index : (3,) int, global index of each free axis among all free axes (-1 if locked).
+    """
+    name: str
+    p_body: int
+    q_body: int
+    port: int
+    inboard: int
+    p_triad: np.ndarray
+    q_triad: np.ndarray
+    sequence: str
+    axes: tuple[int, int, int]
+    free: np.ndarray
+    angles: np.ndarray
+    rates: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    free_index: np.ndarray
+
+    @property
+    def n_free(self) -> int:
+        return int(self.free.sum())
+
+
+@dataclass(frozen=True)
+class System:
+    """scenario; comps: reduced model of each body (index = body index); order: bodies, root
+    first, parents before children; hinge_of: hinge index of each body's inboard hinge (-1 for the
+    root); hinges: HingeData per scenario hinge; free_axes: (hinge index, axis) per global free
+    axis; reference_interface: interface index defining each body's reference frame."""
+    scenario: Scenario
+    comps: tuple[ReducedComponent, ...]
+    order: tuple[int, ...]
+    hinge_of: tuple[int, ...]
+    hinges: tuple[HingeData, ...]
+    free_axes: tuple[tuple[int, int], ...]
+    reference_interface: tuple[int, ...]
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self.comps)
+
+    @property
+    def n_free(self) -> int:
+        return len(self.free_axes)
+
+    @property
+    def flexible(self) -> bool:
+        return any(not c.rigid for c in self.comps)
+
+    def hinge_index(self, name: str) -> int:
+        return next(i for i, h in enumerate(self.hinges) if h.name == name)
+
+    def body_index(self, name: str) -> int:
+        return self.scenario.body_index(name)
+
+    def initial_angles(self) -> np.ndarray:
+        """(n_hinges, 3) rad."""
+        return np.array([h.angles for h in self.hinges]).reshape(-1, 3)
+
+
+def build_system(sc: Scenario, cache_dir: Path | None | bool = None, keep_shapes: bool = False,
+                 progress=None) -> System:
+    """Build and reduce every component used by a body (each once), lay out the tree."""
+    t0 = time.perf_counter()
+    stats: dict = {}
+    reduced: dict[str, ReducedComponent] = {}
+    used = [b.component for b in sc.bodies]
+    for cname in dict.fromkeys(used):
+        spec = sc.components[cname]
+        if isinstance(spec, BoxComponent):
+            fe_comp = box_component(cname, spec, sc.materials[spec.material])
+            reduced[cname] = reduce_cached(fe_comp, cache_dir, keep_shapes, stats)
+        else:
+            reduced[cname] = reduce_rigid(rigid_component(cname, spec))
+        if progress:
+            progress(cname)
+    comps = tuple(reduced[b.component] for b in sc.bodies)
+
+    hinge_of = [-1] * len(sc.bodies)
+    hinges = []
+    free_axes = []
+    # hinges in tree order (BFS from the root) so that free axes are numbered parent-first
+    children: dict[int, list[int]] = {}
+    hinge_by_q: dict[int, int] = {}
+    for i, h in enumerate(sc.hinges):
+        pb = sc.body_index(h.inboard.split(".")[0])
+        qb = sc.body_index(h.outboard.split(".")[0])
+        children.setdefault(pb, []).append(qb)
+        hinge_by_q[qb] = i
+    order = [0]
+    k = 0
+    while k < len(order):
+        order.extend(children.get(order[k], []))
+        k += 1
+    hinge_order = [hinge_by_q[b] for b in order[1:]]
+    tmp: dict[int, HingeData] = {}
+    for i in hinge_order:
+        h = sc.hinges[i]
+        pname, pif = h.inboard.split(".")
+        qname, qif = h.outboard.split(".")
+        pb, qb = sc.body_index(pname), sc.body_index(qname)
+        hinge_of[qb] = i
+        free = np.array(h.free, dtype=bool)
+        fidx = np.full(3, -1)
+        for a in range(3):
+            if free[a]:
+                fidx[a] = len(free_axes)
+                free_axes.append((i, a))
+        tmp[i] = HingeData(
+            h.name, pb, qb, comps[pb].interface_index(pif), comps[qb].interface_index(qif),
+            quat_to_matrix(h.p_triad), quat_to_matrix(h.q_triad), h.sequence, sequence_axes(h.sequence),
+            free, np.array(h.angles, float), np.array(h.rates, float), np.array(h.stiffness, float),
+            np.array(h.damping, float), fidx)
+    hinges = tuple(tmp[i] for i in range(len(sc.hinges)))
+    ref_if = tuple(0 if hinge_of[b] < 0 else hinges[hinge_of[b]].inboard for b in range(len(sc.bodies)))
+    stats["setup_build_s"] = time.perf_counter() - t0
+    return System(sc, comps, tuple(order), tuple(hinge_of), hinges, tuple(free_axes), ref_if, stats)

@@ -85,6 +85,11 @@ def _patch_nodes(nodes, elements, patch, what: str) -> np.ndarray:
     if len(ids) < 3:
         raise ValueError(f"{what}: the patch has {len(ids)} node(s); a rigid fit needs at least 3 "
                          f"non-collinear nodes (give a larger radius)")
+    r = nodes[ids] - nodes[ids].mean(axis=0)
+    sv = np.linalg.svd(r, compute_uv=False)
+    if sv[1] <= 1e-9 * max(sv[0], 1e-300):
+        raise ValueError(f"{what}: the patch's {len(ids)} nodes are collinear, so a rotation about "
+                         f"their line is undefined (give a larger radius or a face)")
     return np.asarray(ids, dtype=np.int64)
 
 

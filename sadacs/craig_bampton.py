@@ -143,14 +143,26 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     lu = spla.splu(K_II)
     KIB = (K_IS @ T).toarray()
     Psi = -lu.solve(KIB)                                   # (nI, n_c)
+    Psi -= lu.solve(K_II @ Psi + KIB)                      # one step of iterative refinement
 
     n_f = int(comp.fixed_interface_modes)
-    n_f = min(n_f, len(interior) - 1)
-    if n_f > 0:
+    n_f = min(n_f, len(interior))
+    if n_f > 0 and (n_f >= len(interior) - 1 or len(interior) <= 600):
+        # small interior (or all modes asked for): dense generalised eigensolution
+        w2, Phi = sla.eigh(K_II.toarray(), M_II.toarray(), subset_by_index=(0, n_f - 1))
+        big = np.abs(Phi).argmax(axis=0)
+        Phi *= np.sign(Phi[big, np.arange(n_f)])
+        w2 = np.maximum(w2, 0.0)
+    elif n_f > 0:
         op = spla.LinearOperator(K_II.shape, matvec=lu.solve, dtype=float)
-        w2, Phi = spla.eigsh(K_II, k=n_f, M=M_II, sigma=0.0, which="LM", OPinv=op)
+        # deterministic start vector: the same inputs give the same modes, bit for bit
+        v0 = np.linspace(1.0, 2.0, len(interior))
+        w2, Phi = spla.eigsh(K_II, k=n_f, M=M_II, sigma=0.0, which="LM", OPinv=op, v0=v0)
         order = np.argsort(w2)
         w2, Phi = w2[order], Phi[:, order]
+        # sign convention: the largest-magnitude entry of each mode is positive
+        big = np.abs(Phi).argmax(axis=0)
+        Phi *= np.sign(Phi[big, np.arange(n_f)])
         # mass-normalise (eigsh returns M-orthonormal vectors; renormalise for rounding)
         Phi /= np.sqrt(np.einsum("ij,ij->j", Phi, M_II @ Phi))
         w2 = np.maximum(w2, 0.0)

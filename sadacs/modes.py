@@ -73,14 +73,20 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     else:
         lam, V = sla.eigh(K, M)
         complete = True
-    scale = max(np.abs(np.diag(K)).max() / max(np.abs(np.diag(M)).max(), 1e-300), 1.0)
-    tol = 1e-8 * scale
-    n_zero = int(np.sum(lam < tol))
-    if n_zero != n_r:
+    # rounding puts the "zero" eigenvalues of the rigid modes at ~eps * lambda_max, so they are
+    # told apart from the flexible ones by a threshold on that scale (lambda_max estimated from
+    # the diagonal when only a subset is computed)
+    d = np.diag(M)
+    lam_max = max(float(lam[-1]) if complete else 0.0,
+                  float(np.max(np.diag(K)[d > 0] / d[d > 0])) if np.any(d > 0) else 0.0)
+    tau = 1e5 * np.finfo(float).eps * max(lam_max, 1e-300)
+    ok = len(lam) >= n_r and (n_r == 0 or abs(lam[n_r - 1]) <= tau) and (len(lam) == n_r or lam[n_r] > tau)
+    if not ok:
+        n_zero = int(np.sum(np.abs(lam) <= tau))
         raise ModeError(
-            f"the merged model has {n_zero} zero-frequency modes where {n_r} rigid modes are "
-            f"expected (6 free-floating + free gimbal axes without springs): the structure has "
-            f"a mechanism or an interface is not connected; eigenvalues near zero: "
+            f"the merged model does not have the {n_r} rigid modes expected (6 free-floating + "
+            f"free gimbal axes without springs) but {n_zero} near-zero modes: the structure has "
+            f"a mechanism or an interface is not connected. Lowest frequencies: "
             f"{np.sqrt(np.abs(lam[:n_r + 2])).tolist()} rad/s")
     lam_f = lam[n_r:]
     S = V[:, n_r:]

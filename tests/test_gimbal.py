@@ -1,0 +1,50 @@
+"""Gimbal kinematics (paper eqs 4-11) for all 12 Euler sequences, against finite differences."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sadacs.gimbal import (SEQUENCES, Pi_dot_thdot, Pi_matrix, Qi_matrix, T321, check_regular,
+                           euler_matrix, sequence_axes)
+
+
+def vee(W):
+    return np.array([W[2, 1], W[0, 2], W[1, 0]])
+
+
+@pytest.mark.parametrize("seq", SEQUENCES)
+def test_pi_qi_against_finite_differences(seq):
+    rng = np.random.default_rng(int(seq))
+    ax = sequence_axes(seq)
+    for _ in range(20):
+        th = rng.uniform(-np.pi, np.pi, 3)
+        thd = rng.normal(size=3)
+        h = 1e-6
+        R = euler_matrix(ax, th)
+        dR = (euler_matrix(ax, th + h * thd) - euler_matrix(ax, th - h * thd)) / (2 * h)
+        w_p = vee(dR @ R.T)        # relative rate in the p triad (spatial)
+        w_q = vee(R.T @ dR)        # in the q triad (body)
+        np.testing.assert_allclose(Pi_matrix(ax, th) @ thd, w_p, atol=1e-8)
+        np.testing.assert_allclose(Qi_matrix(ax, th) @ thd, w_q, atol=1e-8)
+        T = T321(ax, th)
+        np.testing.assert_allclose(T @ T.T, np.eye(3), atol=1e-14)
+        assert np.linalg.det(T) == pytest.approx(1.0, abs=1e-14)
+        # eq 9: Qi = T321 Pi
+        np.testing.assert_allclose(Qi_matrix(ax, th), T @ Pi_matrix(ax, th), atol=1e-14)
+        # d(Pi)/dt THdot by central differences along the motion
+        dP = (Pi_matrix(ax, th + h * thd) - Pi_matrix(ax, th - h * thd)) / (2 * h)
+        np.testing.assert_allclose(Pi_dot_thdot(ax, th, thd), dP @ thd, atol=1e-7)
+
+
+@pytest.mark.parametrize("seq", SEQUENCES)
+def test_gimbal_lock_detected_at_the_singular_middle_angle(seq):
+    ax = sequence_axes(seq)
+    bad = 0.0 if ax[0] == ax[2] else np.pi / 2
+    with pytest.raises(ValueError, match="gimbal lock"):
+        check_regular("h1", seq, [0.1, bad, 0.2], [True, True, True])
+    # with one free axis the configuration is regular
+    check_regular("h1", seq, [0.1, bad, 0.2], [False, True, False])
+    # away from it: regular, and |det Pi| equals |sin| or |cos| of the middle angle
+    check_regular("h1", seq, [0.1, bad + 0.3, 0.2], [True, True, True])
+    d = abs(np.linalg.det(Pi_matrix(ax, [0.1, bad + 0.3, 0.2])))
+    assert d == pytest.approx(abs(np.sin(0.3)) if ax[0] == ax[2] else abs(np.sin(0.3)), rel=1e-12)

@@ -46,10 +46,14 @@ hex27 (tensor-product / lexicographic ordering, xi fastest)::
 so e.g. 0 = corner (-1,-1,-1), 1 = mid-edge (0,-1,-1), 4 = mid-face
 (0,0,-1), 13 = centre (0,0,0), 26 = corner (+1,+1,+1).
 
-All element computations (Jacobians, B-operators, element matrices,
+All element computations (Jacobians, strain operators, element matrices,
 condensation) are vectorised over elements and Gauss points with numpy
-(einsum / batched matmul); assembly goes through ``scipy.sparse`` COO -> CSR,
-which sums the duplicate entries of shared nodes.
+(einsum / batched matmul); to bound temporary memory the elements are
+processed in blocks of a few hundred to a few thousand (no per-element Python
+loop).  Assembly goes through ``scipy.sparse`` COO -> CSR, which sums the
+duplicate entries of shared nodes.  Element stiffness matrices are
+symmetrised (0.5 (Ke + Ke^T)) before assembly.  Element validity (det J > 0)
+is checked at the quadrature points.
 """
 
 from __future__ import annotations
@@ -299,12 +303,16 @@ def face_nodes(nodes, face, tol=1e-9) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 # element matrices
 # --------------------------------------------------------------------------------------
-def _jacobians(X: np.ndarray, dN: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _jacobians(
+    X: np.ndarray, dN: np.ndarray, first: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Jacobians of the isoparametric map.
 
     X : (ne, k, 3) element node coordinates, m.  dN : (q, k, 3) reference gradients.
     Returns J (ne, q, 3, 3) with J[e, g, a, b] = d x_a / d xi_b (m), its
-    inverse Jinv (ne, q, 3, 3) (1/m) and det J (ne, q) (m^3).
+    inverse Jinv (ne, q, 3, 3) (1/m) and det J (ne, q) (m^3).  Raises
+    ValueError if det J <= 0 at any of the points (``first`` = global id of
+    element 0 of this block, used in the message).
     """
     J = np.einsum("eka,gkb->egab", X, dN, optimize=True)
     det = np.linalg.det(J)
@@ -312,7 +320,8 @@ def _jacobians(X: np.ndarray, dN: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
         bad = np.unique(np.nonzero(~(det > 0.0))[0])
         raise ValueError(
             f"{bad.size} element(s) have a non-positive Jacobian determinant "
-            f"(inverted, degenerate or wrongly ordered), e.g. element {bad[0]}"
+            f"at a quadrature point (inverted, degenerate or wrongly ordered), "
+            f"e.g. element {first + bad[0]}"
         )
     return J, np.linalg.inv(J), det
 
@@ -363,20 +372,26 @@ def _symmetrise(A: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
 
 
 def _element_matrices(
-    X: np.ndarray, element: str, lam: float, mu: float, rho: float, out: np.ndarray | None = None
+    X: np.ndarray,
+    element: str,
+    lam: float,
+    mu: float,
+    rho: float,
+    out: np.ndarray | None = None,
+    first: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Element matrices for all elements at once.
 
-    X : (ne, k, 3) element node coordinates, m, mesh frame.
+    X : (ne, k, 3) element node coordinates, m, mesh frame; lam, mu : Lame
+    constants, Pa; rho : density, kg/m^3; first : global id of element 0.
     Returns Ke (ne, 3k, 3k) N/m in component-major local DOF order ``i*k + a``
     (see :func:`_stiffness_from_gradients`; written into ``out`` if given) and
-    the scalar consistent mass
-    Ms (ne, k, k) kg, Ms[a, b] = integral rho N_a N_b dV (the full element mass
-    is Ms (x) I_3).
+    the scalar consistent mass Ms (ne, k, k) kg, Ms[a, b] = int rho N_a N_b dV
+    (the element mass in component-major order is kron(I_3, Ms)).
     """
     xg, wg = _gauss(_GAUSS_POINTS_PER_DIR[element])
     N, dN = _shape(element, xg)
-    _, Jinv, det = _jacobians(X, dN)
+    _, Jinv, det = _jacobians(X, dN, first)
     wdet = det * wg[None, :]  # (ne, q)
     # physical gradients: d N_a/d x_i = sum_b dN/dxi_b (J^-1)_{b i}
     G = np.einsum("gab,egbi->egai", dN, Jinv, optimize=True)  # (ne, q, k, 3)
@@ -392,7 +407,7 @@ def _element_matrices(
     # so that sum_g wdet * Gi = det J0 J0^-T sum_g w dP/dxi = 0 exactly: a constant strain
     # field does no work on the modes, hence they stay zero and the patch test is passed.
     _, dN0 = _shape(element, np.zeros((1, 3)))
-    _, J0inv, det0 = _jacobians(X, dN0)  # (ne, 1, 3, 3), (ne, 1)
+    _, J0inv, det0 = _jacobians(X, dN0, first)  # (ne, 1, 3, 3), (ne, 1)
     Gi = np.einsum("gmb,ebi->egmi", dP, J0inv[:, 0], optimize=True)
     Gi *= (det0 / det)[:, :, None, None]
     Kcc = _stiffness_from_gradients(G, wdet, lam, mu)  # (ne, 24, 24), DOF i*8 + a
@@ -455,7 +470,9 @@ def assemble(nodes, elements, element, E, nu, rho) -> tuple[sp.csr_matrix, sp.cs
     block = max(1, _BLOCK_ENTRIES // (d * d))
     for s in range(0, ne, block):
         sl = slice(s, min(s + block, ne))
-        _, Ms[sl] = _element_matrices(nodes[elements[sl]], element, lam, mu, rho, out=Ke[sl])
+        _, Ms[sl] = _element_matrices(
+            nodes[elements[sl]], element, lam, mu, rho, out=Ke[sl], first=s
+        )
 
     idx_t = np.int32 if ndof < np.iinfo(np.int32).max else np.int64
     # element-local DOF i*k + a (component-major) -> global DOF 3*node + i (node-major)

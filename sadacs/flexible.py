@@ -1,0 +1,143 @@
+"""The flexible-body (FB) solver: retained system modes as uncoupled oscillators (eq 22) plus
+the quasi-static residual of the truncated ones (eq 23), in input/output form.
+
+For a configuration (one merge + one eigensolution) the FB is
+
+    eta_i'' + 2 zeta_i omega_i eta_i' + omega_i^2 eta_i = (B_m u)_i           (eq 22)
+    y = C_m eta + D u,        D = C G_res B                                 (eq 21 + eq 23)
+
+with u the generalised inputs (gimbal torques, wrenches on bodies), y the flexible output
+rows the scene needs (flexible gimbal angles, sensor motions relative to the rigid frames).
+Each mode is advanced *exactly* over a step with a first-order-hold input (matrix
+exponential of the 4x4 augmented oscillator), so there is no step-size stability limit and
+free vibration has no integration error.
+
+Mode updates map the flexible state through the invariant component coordinates: the
+physical flexible motion ``z_b = L_b S eta`` of every body is projected onto the new modes
+with the new mass matrix, ``eta' = S'^T sum_b L_b'^T M_b z_b``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .merge import Merged
+from .modes import SystemModes, residual_flexibility
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """Exact one-step maps per mode for step h (all (r,) arrays):
+    ``eta+ = a11 eta + a12 v + g0x f0 + g1x f1``, ``v+ = a21 eta + a22 v + g0v f0 + g1v f1``
+    with modal force f varying linearly from f0 (start) to f1 (end)."""
+    h: float
+    a11: np.ndarray
+    a12: np.ndarray
+    a21: np.ndarray
+    a22: np.ndarray
+    g0x: np.ndarray
+    g1x: np.ndarray
+    g0v: np.ndarray
+    g1v: np.ndarray
+
+
+def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
+    """Exact FOH discretisation of ``x'' + 2 zeta omega x' + omega^2 x = f(t)``, f linear on [0, h]."""
+    r = len(omega)
+    A = np.zeros((r, 4, 4))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -omega ** 2
+    A[:, 1, 1] = -2.0 * zeta * omega
+    A[:, 1, 2] = 1.0
+    A[:, 2, 3] = 1.0          # state [x, v, f, f'] with f' constant over the step
+    E = sla.expm(A * h) if r else np.zeros((0, 4, 4))
+    # f(s) = f0 + (f1 - f0) s / h  ->  f(0) = f0, f' = (f1 - f0)/h
+    g1x = E[:, 0, 3] / h
+    g0x = E[:, 0, 2] - g1x
+    g1v = E[:, 1, 3] / h
+    g0v = E[:, 1, 2] - g1v
+    return Discretization(h, E[:, 0, 0].copy(), E[:, 0, 1].copy(), E[:, 1, 0].copy(), E[:, 1, 1].copy(),
+                          g0x, g1x, g0v, g1v)
+
+
+@dataclass
+class FlexibleModel:
+    """The FB at one configuration (mutable only through :meth:`step`'s state arguments).
+
+    omega, zeta : (r,) retained modes. Bm : (r, n_in). Cm : (n_out, r). D : (n_out, n_in).
+    S : (nx, r) retained shapes. merged, modes: what it was built from. disc: step maps.
+    """
+    merged: Merged
+    modes: SystemModes
+    omega: np.ndarray
+    zeta: np.ndarray
+    S: np.ndarray
+    Bm: np.ndarray
+    Cm: np.ndarray
+    D: np.ndarray
+    disc: Discretization | None = None
+
+    @property
+    def r(self) -> int:
+        return len(self.omega)
+
+    def discretized(self, h: float) -> Discretization:
+        if self.disc is None or self.disc.h != h:
+            self.disc = discretize(self.omega, self.zeta, h)
+        return self.disc
+
+    def energy(self, eta: np.ndarray, v: np.ndarray) -> float:
+        """Modal energy 0.5 sum(v^2 + omega^2 eta^2) (J, mass-normalised modes)."""
+        return 0.5 * float(v @ v + (self.omega ** 2) @ (eta ** 2))
+
+
+def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndarray,
+                   zeta: float, residual: bool, retained: int | None = None) -> FlexibleModel:
+    """Assemble the FB from a merged model, its modes, input map B (nx, n_in) and output map
+    C (n_out, nx)."""
+    r = modes.retained if retained is None else retained
+    S = modes.shapes[:, :r]
+    omega = modes.omega[:r]
+    if residual and B.shape[1] and C.shape[0]:
+        D = C @ residual_flexibility(merged, modes, B, retained=r)
+    else:
+        D = np.zeros((C.shape[0], B.shape[1]))
+    return FlexibleModel(merged, modes, omega.copy(), np.full(r, float(zeta)), S, S.T @ B, C @ S, D)
+
+
+def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:
+    """Advance (eta, v) over one step with modal forces f0 -> f1 (all (r,)); writes outputs."""
+    eta_out[:] = d.a11 * eta + d.a12 * v + d.g0x * f0 + d.g1x * f1
+    v_out[:] = d.a21 * eta + d.a22 * v + d.g0v * f0 + d.g1v * f1
+
+
+def map_state(old: FlexibleModel, new: FlexibleModel, comps_M, eta, v):
+    """Carry the flexible state across a mode update through the component coordinates.
+
+    Returns (eta_new, v_new, info) with info = energies before/after and the mass-weighted
+    relative projection residual of displacement and velocity."""
+    def carry(q):
+        x_old = old.S @ q
+        f = np.zeros(new.merged.nx)
+        num = 0.0
+        for Lo, Ln, Mb in zip(old.merged.L, new.merged.L, comps_M):
+            z = Lo @ x_old
+            Mz = Mb @ z
+            num += float(z @ Mz)
+            f += Ln.T @ Mz
+        q_new = new.S.T @ f
+        # residual: what of the physical motion the new retained modes do not represent
+        x_new = new.S @ q_new
+        rem = 0.0
+        for Lo, Ln, Mb in zip(old.merged.L, new.merged.L, comps_M):
+            dz = Lo @ x_old - Ln @ x_new
+            rem += float(dz @ (Mb @ dz))
+        return q_new, (np.sqrt(rem / num) if num > 0 else 0.0)
+
+    eta_n, res_x = carry(eta)
+    v_n, res_v = carry(v)
+    info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
+            "residual_disp": res_x, "residual_vel": res_v}
+    return eta_n, v_n, info

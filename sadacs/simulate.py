@@ -1,0 +1,501 @@
+"""The SADACS time loop (paper fig. 4): rigid (RB) and flexible (FB) solutions side by side.
+
+Sampled-data frame at ``solver.step`` (the control and output period):
+
+1. at each sample ``t_k`` the total motion (RB + FB, the flexible gimbal angles added to the
+   rigid Euler angles, eq 10 for small rotations) is recovered for the requested channels and
+   for the controllers;
+2. controllers compute torques from the total motion; they are held over the step (ZOH);
+3. the RB tree is advanced by a 4th-order Runge-Kutta-Munthe-Kaas step (``rigid_substeps``
+   per sample) with open-loop loads evaluated at the stage times and the held control torques;
+   the FB modes are advanced exactly with a first-order hold of their modal force (exact for
+   the held torques and for piecewise-linear loads). Steps are split at the breakpoints of the
+   load profiles, so discontinuous profiles (bang-bang) cost no order;
+4. if a free gimbal angle moved more than ``update_threshold_deg`` since the last merge, the
+   system is merged again at the RB angles, its modes recomputed (or taken from the cache of
+   configurations already seen), and the flexible state carried across (flexible.map_state).
+
+Gimbal springs/dampers act inside the RB stages on the rigid angles and, as held torques from
+the total motion, on the FB (the FB modes are those of the spring-free merge, whose rigid
+subspace is exactly what the RB integrates).
+
+Open loop, RB and FB are independent: the FB sees only the loads (gimbal torques, wrenches),
+the RB only the loads and the controllers. Nothing the scene does not need is built: no
+flexible body -> no merge, no eigensolution, no FB; no free axis -> no updates; only the
+requested channels are recovered.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import rigid as rb
+from .components import transport
+from .flexible import FlexibleModel, build_flexible, map_state, step_modal
+from .loads import command_breakpoints, command_value, profile_breakpoints, profile_value
+from .merge import merge
+from .modes import system_modes
+from .rotations import exp_so3, log_so3, matrix_to_quat, quat_to_matrix
+from .scenario import Scenario, channel_columns
+from .system import System, build_system
+
+
+# ---------------------------------------------------------------------------------------------
+# the rigid tree of a system
+# ---------------------------------------------------------------------------------------------
+
+def rigid_tree(system: System) -> rb.RigidTree:
+    """The RB model: bodies in tree order (root first), one gimbal joint per non-root body.
+    Body k of the tree is scenario body ``system.order[k]``; free axes in the global order of
+    ``system.free_axes``."""
+    pos = {b: k for k, b in enumerate(system.order)}
+    bodies = []
+    for b in system.order:
+        c = system.comps[b]
+        bodies.append(rb.RigidBody(system.scenario.bodies[b].name, float(c.mass), c.com.copy(), c.inertia.copy()))
+    joints = []
+    for b in system.order[1:]:
+        hd = system.hinges[system.hinge_of[b]]
+        joints.append(rb.GimbalJoint(
+            hd.name, pos[hd.p_body], pos[b], system.comps[hd.p_body].interface_points[hd.port].copy(),
+            hd.p_triad.copy(), system.comps[b].interface_points[hd.inboard].copy(), hd.q_triad.copy(),
+            hd.sequence, hd.free.copy(), hd.angles.copy(), hd.stiffness.copy(), hd.damping.copy()))
+    return rb.RigidTree(tuple(bodies), tuple(joints))
+
+
+def initial_state(system: System) -> tuple[np.ndarray, np.ndarray]:
+    """(q0, v0) of the RB from the scenario (root pose and rates, hinge angles and rates)."""
+    root = system.scenario.bodies[system.order[0]]
+    quat = np.array(root.orientation if root.orientation is not None else [1.0, 0, 0, 0])
+    R = quat_to_matrix(quat)
+    r = np.array(root.position if root.position is not None else [0.0, 0, 0])
+    vN = np.array(root.velocity if root.velocity is not None else [0.0, 0, 0])
+    w = np.array(root.angular_velocity if root.angular_velocity is not None else [0.0, 0, 0])
+    th = np.array([system.hinges[h].angles[a] for h, a in system.free_axes])
+    thd = np.array([system.hinges[h].rates[a] for h, a in system.free_axes])
+    return np.concatenate([r, quat / np.linalg.norm(quat), th]), np.concatenate([R.T @ vN, w, thd])
+
+
+# ---------------------------------------------------------------------------------------------
+# result
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class SimulationResult:
+    """t : (n,) s. columns : names (``<channel>.<component>``). data : (n, ncols).
+    counters : steps, rhs_evals, merges, eigensolutions, mode_updates, mode_cache_hits,
+    reductions, reduction_cache_hits, setup_s, loop_s. updates : one dict per mode update."""
+    t: np.ndarray
+    columns: list[str]
+    data: np.ndarray
+    counters: dict = field(default_factory=dict)
+    updates: list = field(default_factory=list)
+
+    def to_frame(self):
+        import pandas as pd
+        df = pd.DataFrame(self.data, columns=self.columns)
+        df.insert(0, "t", self.t)
+        return df
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+    def write(self, path) -> None:
+        write_table(self.to_frame(), path)
+
+
+def write_table(df, path) -> None:
+    from pathlib import Path
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    if path.suffix == ".parquet":
+        df.to_parquet(tmp, index=False)
+    elif path.suffix == ".csv":
+        df.to_csv(tmp, index=False, float_format="%.12g")
+    else:
+        raise ValueError(f"{path}: output must be .csv or .parquet")
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# the simulator
+# ---------------------------------------------------------------------------------------------
+
+class Simulator:
+    """Setup (everything a configuration determines) and the time loop of one scenario."""
+
+    def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
+                 retained: int | None = None, residual: bool | None = None,
+                 mode_updates: bool | None = None):
+        t0 = time.perf_counter()
+        self.sc = sc = scenario
+        self.system = system or build_system(sc, cache_dir)
+        s = self.system
+        self.opts = sc.solver
+        self.residual = sc.solver.residual if residual is None else residual
+        self.updates_enabled = (sc.solver.mode_updates if mode_updates is None else mode_updates) and s.n_free > 0
+        self.retained_override = retained if retained is not None else sc.solver.retained_modes
+        self.tree = rigid_tree(s)
+        self.packed = rb.compile_tree(self.tree)
+        self.q0, self.v0 = initial_state(s)
+        self.pos = {b: k for k, b in enumerate(s.order)}
+        self.counters = {"steps": 0, "rhs_evals": 0, "merges": 0, "eigensolutions": 0,
+                         "mode_updates": 0, "mode_cache_hits": 0,
+                         "reductions": s.stats.get("reductions", 0),
+                         "reduction_cache_hits": s.stats.get("cache_hits", 0)}
+        self._layout_inputs()
+        self._layout_outputs()
+        self._open_loop()
+        self.flexible = s.flexible
+        self.mode_cache: dict = {}
+        self.fb: FlexibleModel | None = None
+        if self.flexible:
+            self.fb = self._flexible_at(s.initial_angles())
+        self.counters["setup_s"] = time.perf_counter() - t0
+
+    # -- inputs: u = [gimbal torques (n_free), root wrench (6), wrench per (body, sensor) (6 each)]
+    def _layout_inputs(self):
+        s, sc = self.system, self.sc
+        self.n_free = s.n_free
+        self.i_root = s.n_free
+        pairs = []
+        for ld in sc.loads:
+            if ld.kind != "gimbal_torque" and (ld.body, ld.sensor) not in pairs:
+                pairs.append((ld.body, ld.sensor))
+        self.wrench_pairs = pairs
+        self.n_in = s.n_free + 6 + 6 * len(pairs)
+
+    def _input_map(self, merged) -> np.ndarray:
+        """B (nx, n_in): generalised merged-model forces of unit inputs."""
+        s = self.system
+        B = np.zeros((merged.nx, self.n_in))
+        B[merged.theta_index, np.arange(s.n_free)] = 1.0
+        root = s.order[0]
+        B[:, self.i_root:self.i_root + 6] = merged.L[root].T @ self._origin_map(root).T
+        for j, (bname, sname) in enumerate(self.wrench_pairs):
+            b = s.body_index(bname)
+            c = s.comps[b]
+            S = c.sensor_maps[c.sensor_index(sname)]
+            B[:, self.i_root + 6 + 6 * j: self.i_root + 12 + 6 * j] = merged.L[b].T @ S.T
+        return B
+
+    def _origin_map(self, b) -> np.ndarray:
+        """(6, n_b): flexible motion of body b's frame origin, through its reference interface."""
+        c = self.system.comps[b]
+        if c.rigid:
+            return np.eye(6)
+        i = self.system.reference_interface[b]
+        return transport(-c.interface_points[i]) @ c.interface_maps[i]
+
+    # -- outputs: rows of the FB output y
+    def _layout_outputs(self):
+        s, sc = self.system, self.sc
+        self.channels = list(sc.outputs.channels)
+        self.columns = [c for ch in self.channels for c in channel_columns(ch)]
+        rows = list(range(s.n_free))           # flexible angle of every free axis
+        n = s.n_free
+        self.sensor_rows = {}                  # (body, sensor) -> first of 6 rows (motion)
+        self.disp_rows = {}                    # (body, sensor) -> first of 3 rows (disp)
+        for ch in self.channels:
+            p = ch.split(".")
+            if p[0] == "sensor":
+                key = (p[1], p[2])
+                if p[3] in ("pos", "rot") and key not in self.sensor_rows:
+                    self.sensor_rows[key] = n
+                    n += 6
+                if p[3] == "disp" and key not in self.disp_rows:
+                    self.disp_rows[key] = n
+                    n += 3
+        self.attitude_ctrl = [c for c in sc.controllers if c.kind == "attitude_pd"]
+        self.root_rows = None
+        if self.attitude_ctrl:
+            self.root_rows = n
+            n += 6
+        self.n_out = n
+        del rows
+
+    def _output_map(self, merged) -> np.ndarray:
+        s = self.system
+        C = np.zeros((self.n_out, merged.nx))
+        C[np.arange(s.n_free), merged.theta_index] = 1.0
+        for (bname, sname), r0 in self.sensor_rows.items():
+            b = s.body_index(bname)
+            c = s.comps[b]
+            C[r0:r0 + 6] = (merged.L[b].T @ c.sensor_maps[c.sensor_index(sname)].T).T
+        for (bname, sname), r0 in self.disp_rows.items():
+            b = s.body_index(bname)
+            c = s.comps[b]
+            if c.rigid:
+                continue
+            k = c.sensor_index(sname)
+            i = s.reference_interface[b]
+            rel = c.sensor_maps[k] - transport(c.sensor_points[k] - c.interface_points[i]) @ c.interface_maps[i]
+            C[r0:r0 + 3] = (merged.L[b].T @ rel[:3].T).T
+        if self.root_rows is not None:
+            root = s.order[0]
+            C[self.root_rows:self.root_rows + 6] = (merged.L[root].T @ self._origin_map(root).T).T
+        return C
+
+    def _flexible_at(self, angles) -> FlexibleModel:
+        """FB at a configuration: merge + eigensolution + residual, cached by rounded angles."""
+        thr = np.radians(self.opts.update_threshold_deg)
+        key = tuple(np.round(np.asarray(angles).ravel() / (thr / 20)).astype(int).tolist())
+        hit = self.mode_cache.get(key)
+        if hit is not None:
+            self.counters["mode_cache_hits"] += 1
+            return hit
+        merged = merge(self.system, angles, springs=False)
+        self.counters["merges"] += 1
+        cut = self.opts.cutoff_hz
+        modes = system_modes(merged, self.system, cutoff_hz=cut, count=self.retained_override)
+        self.counters["eigensolutions"] += 1
+        fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
+                            self.opts.modal_damping, self.residual)
+        self.mode_cache[key] = fb
+        return fb
+
+    # -- open-loop inputs as functions of time ----------------------------------------------------
+    def _open_loop(self):
+        s, sc = self.system, self.sc
+        terms = []        # (profile-like callable, column vector (n_in,))
+        bps = []
+        for ld in sc.loads:
+            col = np.zeros(self.n_in)
+            if ld.kind == "gimbal_torque":
+                h = s.hinge_index(ld.hinge)
+                col[s.hinges[h].free_index[ld.axis - 1]] = 1.0
+            else:
+                j = self.i_root + 6 + 6 * self.wrench_pairs.index((ld.body, ld.sensor))
+                v = np.asarray(ld.vector, float)
+                if ld.kind == "body_force":
+                    col[j:j + 3] = v
+                else:
+                    col[j + 3:j + 6] = v
+            prof = ld.profile
+            terms.append((lambda t, p=prof: profile_value(p, t), col))
+            bps += profile_breakpoints(prof)
+        ii = [c for c in sc.controllers if c.kind == "inverse_inertia"]
+        if ii:
+            Mq = rb.mass_matrix(self.packed, self.q0)
+            for c in ii:
+                h = s.hinge_index(c.hinge)
+                k = s.hinges[h].free_index[c.axis - 1]
+                col = np.zeros(self.n_in)
+                gen = Mq[:, 6 + k]                    # M(q0) e_k: forces for a unit acceleration
+                col[self.i_root:self.i_root + 6] = gen[:6]
+                col[:s.n_free] = gen[6:]
+                terms.append((lambda t, cmd=c.command: command_value(cmd, t)[2], col))
+                bps += command_breakpoints(c.command)
+        self.open_terms = terms
+        self.breakpoints = np.array(sorted(set(bps)))
+
+    def u_open(self, t) -> np.ndarray:
+        """Open-loop inputs (len(t), n_in) at times t (array)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        U = np.zeros((len(t), self.n_in))
+        for f, col in self.open_terms:
+            U += np.outer(f(t), col)
+        return U
+
+    # -- loop -----------------------------------------------------------------------------------
+    def run(self, progress: bool | None = None) -> SimulationResult:
+        t_start = time.perf_counter()
+        sc, s = self.sc, self.system
+        h = self.opts.step
+        N = int(round(self.opts.duration / h))
+        times = h * np.arange(N + 1)
+        nsub = self.opts.rigid_substeps
+        # segment grid: sample times plus breakpoints strictly inside a step
+        bp = self.breakpoints
+        seg_ends = [[] for _ in range(N)]
+        for b in bp:
+            k = int(np.floor(b / h))
+            if 0 <= k < N and times[k] + 1e-12 * h < b < times[k + 1] - 1e-12 * h:
+                seg_ends[k].append(b)
+        q, v = self.q0.copy(), self.v0.copy()
+        fb = self.fb
+        r = fb.r if fb is not None else 0
+        eta, etad = np.zeros(r), np.zeros(r)
+        eta_n, etad_n = np.zeros(r), np.zeros(r)
+        out = np.empty((N + 1, len(self.columns)))
+        u_ctrl = np.zeros(self.n_in)
+        u_prev = np.zeros(self.n_in)         # total input held just before the current sample
+        nb_, nv = self.packed.nb, self.packed.nv
+        taus = np.zeros((3, nv))
+        fext = np.zeros((3, nb_, 6))
+        has_wrench = bool(self.wrench_pairs)
+        wrench_body = [self.pos[s.body_index(b)] for b, _ in self.wrench_pairs]
+        wrench_point = [s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)]
+                        for b, n in self.wrench_pairs]
+        merge_free = np.array([s.hinges[hh].angles[a] for hh, a in s.free_axes])
+        thr = np.radians(self.opts.update_threshold_deg)
+        updates = []
+        bar = _progress(N, progress)
+        y = np.zeros(self.n_out)
+        yd = np.zeros(self.n_out)
+        for k in range(N + 1):
+            tk = times[k]
+            if fb is not None:
+                y = fb.Cm @ eta + fb.D @ u_prev
+                yd = fb.Cm @ etad
+            self._record(out[k], q, v, y, yd)
+            if k == N:
+                break
+            u_ctrl = self._control(tk, q, v, y, yd)
+            u_fb_hold = u_ctrl + self._passive(q, v, y, yd)
+            edges = [tk] + seg_ends[k] + [times[k + 1]]
+            for a, b in zip(edges[:-1], edges[1:]):
+                hs = (b - a) / nsub
+                for j in range(nsub):
+                    a_j = a + j * hs
+                    b_j = a_j + hs
+                    Ua = self.u_open(np.array([a_j, 0.5 * (a_j + b_j), np.nextafter(b_j, -np.inf)]))
+                    U = Ua + u_ctrl
+                    taus[:, :self.n_free + 6] = 0.0
+                    taus[:, 6:] = U[:, :self.n_free]
+                    taus[:, :6] = U[:, self.i_root:self.i_root + 6]
+                    if has_wrench:
+                        fext[:] = 0.0
+                        for jj, (kb, p) in enumerate(zip(wrench_body, wrench_point)):
+                            c0 = self.i_root + 6 + 6 * jj
+                            F = U[:, c0:c0 + 3]
+                            fext[:, kb, :3] += F
+                            fext[:, kb, 3:] += U[:, c0 + 3:c0 + 6] + np.cross(p, F)
+                        q, v = rb.step_rk4(self.packed, q, v, hs, taus, fext)
+                    else:
+                        q, v = rb.step_rk4(self.packed, q, v, hs, taus)
+                    self.counters["rhs_evals"] += 4
+                if fb is not None:
+                    u_a = self.u_open(np.array([a]))[0] + u_fb_hold
+                    u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_fb_hold
+                    d = fb.discretized(b - a) if abs((b - a) - h) > 1e-14 * h else fb.discretized(h)
+                    step_modal(d, eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
+                    eta, eta_n = eta_n, eta
+                    etad, etad_n = etad_n, etad
+                    u_prev = u_b
+            self.counters["steps"] += 1
+            if bar is not None:
+                bar.update(1)
+            # mode update
+            if fb is not None and self.updates_enabled:
+                free_now = q[7:]
+                dev = np.abs(free_now - merge_free)
+                if dev.max() > thr:
+                    angles = s.initial_angles().copy()
+                    for i, (hh, a) in enumerate(s.free_axes):
+                        angles[hh, a] = free_now[i]
+                    new = self._flexible_at(angles)
+                    self.counters["mode_updates"] += 1
+                    eta_new, etad_new, info = map_state(fb, new, [c.M for c in s.comps], eta, etad)
+                    i_max = int(np.argmax(dev))
+                    hh, a = s.free_axes[i_max]
+                    info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
+                                 "angle_change_deg": float(np.degrees(dev[i_max]))})
+                    updates.append(info)
+                    fb = self.fb_current = new
+                    eta, etad = eta_new, etad_new
+                    eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
+                    merge_free = free_now.copy()
+        if bar is not None:
+            bar.close()
+        self.counters["loop_s"] = time.perf_counter() - t_start
+        self.final_state = {"q": q, "v": v, "eta": eta, "etad": etad, "fb": fb}
+        return SimulationResult(times, list(self.columns), out, dict(self.counters), updates)
+
+    # -- controllers and passive hinge torques (held over a step) ----------------------------------
+    def _control(self, t, q, v, y, yd) -> np.ndarray:
+        s = self.system
+        u = np.zeros(self.n_in)
+        for c in self.sc.controllers:
+            if c.kind == "gimbal_pd":
+                h = s.hinge_index(c.hinge)
+                i = s.hinges[h].free_index[c.axis - 1]
+                ang, rate, _ = command_value(c.command, t)
+                ref = s.hinges[h].angles[c.axis - 1] + float(ang)
+                th = q[7 + i] + y[i]
+                thd = v[6 + i] + yd[i]
+                u[i] += c.kp * (ref - th) + c.kd * (float(rate) - thd)
+            elif c.kind == "attitude_pd":
+                R = quat_to_matrix(q[3:7])
+                phi = y[self.root_rows + 3:self.root_rows + 6]
+                w = v[3:6] + yd[self.root_rows + 3:self.root_rows + 6]
+                R_tot = R @ exp_so3(phi)
+                err = log_so3(quat_to_matrix(c.attitude).T @ R_tot)
+                u[self.i_root + 3:self.i_root + 6] += -c.kp * err - c.kd * w
+        return u
+
+    def _passive(self, q, v, y, yd) -> np.ndarray:
+        """Spring/damper torques from the total motion, for the FB (the RB has them inside)."""
+        u = np.zeros(self.n_in)
+        for i, (h, a) in enumerate(self.system.free_axes):
+            hd = self.system.hinges[h]
+            if hd.stiffness[a] or hd.damping[a]:
+                u[i] = -hd.stiffness[a] * (q[7 + i] + y[i]) - hd.damping[a] * (v[6 + i] + yd[i])
+        return u
+
+    # -- channel recovery --------------------------------------------------------------------------
+    def _record(self, row, q, v, y, yd) -> None:
+        s = self.system
+        kin = None
+        col = 0
+        for ch in self.channels:
+            p = ch.split(".")
+            if p[0] == "hinge":
+                h = s.hinge_index(p[1])
+                hd = s.hinges[h]
+                kind = p[2][:-1]
+                a = int(p[2][-1]) - 1
+                i = hd.free_index[a]
+                if kind == "rate":
+                    row[col] = (v[6 + i] + yd[i]) if i >= 0 else 0.0
+                elif kind == "rigid":
+                    row[col] = q[7 + i] if i >= 0 else hd.angles[a]
+                else:
+                    row[col] = (q[7 + i] + y[i]) if i >= 0 else hd.angles[a]
+                col += 1
+                continue
+            if kin is None:
+                kin = rb.forward_kinematics(self.packed, q, v)
+            if p[0] == "body":
+                kb = self.pos[s.body_index(p[1])]
+                if p[2] == "attitude":
+                    row[col:col + 4] = matrix_to_quat(kin.R[kb])
+                    col += 4
+                else:
+                    row[col:col + 3] = kin.twist[kb, 3:]
+                    col += 3
+                continue
+            b = s.body_index(p[1])
+            kb = self.pos[b]
+            c = s.comps[b]
+            key = (p[1], p[2])
+            if p[3] == "disp":
+                r0 = self.disp_rows[key]
+                row[col:col + 3] = 0.0 if c.rigid else y[r0:r0 + 3]
+            else:
+                r0 = self.sensor_rows[key]
+                m = y[r0:r0 + 6]
+                if p[3] == "pos":
+                    row[col:col + 3] = kin.r[kb] + kin.R[kb] @ (c.sensor_points[c.sensor_index(p[2])] + m[:3])
+                else:
+                    row[col:col + 3] = log_so3(kin.R[kb] @ exp_so3(m[3:]))
+            col += 3
+
+
+def _progress(n, progress):
+    if progress is False or (progress is None and n < 20000):
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None
+    return tqdm(total=n, unit="step", mininterval=0.5, leave=False)
+
+
+def simulate(scenario: Scenario, cache_dir=None, progress=None, **kw) -> SimulationResult:
+    """Set up and run the fast solver on a scenario."""
+    sim = Simulator(scenario, cache_dir, **kw)
+    return sim.run(progress)

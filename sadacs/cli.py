@@ -87,6 +87,26 @@ def cmd_modes(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    out = Path(args.output)
+    if out.suffix not in (".csv", ".parquet"):
+        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+    sc = load_scenario(args.file, args.overrides)
+    res = simulate(sc, _cache(args), progress=None if not args.quiet else False)
+    res.write(out)
+    c = res.counters
+    if not args.quiet:
+        print(f"{sc.name}: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
+              f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
+              f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
+    if args.log:
+        Path(args.log).write_text(json.dumps({"counters": c, "updates": res.updates}, indent=1, default=float))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
@@ -98,6 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--angles", action="append", default=[], metavar="HINGE=a1,a2,a3",
                    help="evaluate at these Euler angles (rad) instead of the initial ones")
     p.set_defaults(func=cmd_modes)
+
+    p = sub.add_parser("simulate", help="the fast SADACS solver")
+    _add_common(p)
+    p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
+    p.add_argument("--log", help="write counters and the mode-update log to this JSON file")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_simulate)
 
     args = ap.parse_args(argv)
     try:

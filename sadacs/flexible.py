@@ -113,31 +113,41 @@ def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:
     v_out[:] = d.a21 * eta + d.a22 * v + d.g0v * f0 + d.g1v * f1
 
 
-def map_state(old: FlexibleModel, new: FlexibleModel, comps_M, eta, v):
+def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v):
     """Carry the flexible state across a mode update through the component coordinates.
 
-    Returns (eta_new, v_new, info) with info = energies before/after and the mass-weighted
-    relative projection residual of displacement and velocity."""
-    def carry(q):
+    The physical flexible motion ``z_b = L_b S eta`` of every body (its component coordinates,
+    the configuration-invariant quantity) is projected onto the new retained modes: the
+    displacement in the stiffness inner product (``eta'_i = phi_i'^T sum_b L_b'^T K_b z_b /
+    omega_i'^2``, which keeps the strain energy it can represent), the velocity in the mass
+    inner product (``v' = S'^T sum_b L_b'^T M_b zdot_b``, which keeps the kinetic energy).
+    Both reduce to the identity when nothing moved. ``comps`` are the bodies' reduced
+    components. Returns (eta_new, v_new, info): energies before/after and the mass-weighted
+    relative projection residuals of displacement and velocity."""
+    Ms = [c.M for c in comps]
+    Ks = [c.K for c in comps]
+
+    def carry(q, W, stiffness):
         x_old = old.S @ q
         f = np.zeros(new.merged.nx)
-        num = 0.0
-        for Lo, Ln, Mb in zip(old.merged.L, new.merged.L, comps_M):
+        zs = []
+        for Lo, Ln, Wb in zip(old.merged.L, new.merged.L, W):
             z = Lo @ x_old
-            Mz = Mb @ z
-            num += float(z @ Mz)
-            f += Ln.T @ Mz
+            zs.append(z)
+            f += Ln.T @ (Wb @ z)
         q_new = new.S.T @ f
-        # residual: what of the physical motion the new retained modes do not represent
+        if stiffness:
+            q_new = q_new / np.maximum(new.omega ** 2, 1e-300)
         x_new = new.S @ q_new
-        rem = 0.0
-        for Lo, Ln, Mb in zip(old.merged.L, new.merged.L, comps_M):
-            dz = Lo @ x_old - Ln @ x_new
+        num = rem = 0.0
+        for z, Ln, Mb in zip(zs, new.merged.L, Ms):
+            dz = z - Ln @ x_new
+            num += float(z @ (Mb @ z))
             rem += float(dz @ (Mb @ dz))
         return q_new, (np.sqrt(rem / num) if num > 0 else 0.0)
 
-    eta_n, res_x = carry(eta)
-    v_n, res_v = carry(v)
+    eta_n, res_x = carry(eta, Ks, True)
+    v_n, res_v = carry(v, Ms, False)
     info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
             "residual_disp": res_x, "residual_vel": res_v}
     return eta_n, v_n, info

@@ -377,6 +377,12 @@ class Simulator:
                     etad, etad_n = etad_n, etad
                     u_prev = u_b
             self.counters["steps"] += 1
+            if not np.all(np.isfinite(q)) or (fb is not None and not np.all(np.isfinite(eta))):
+                raise RuntimeError(
+                    f"{sc.name}: the simulation diverged at t = {times[k + 1]:.6g} s. With feedback "
+                    f"control, retained modes near or above the control Nyquist frequency "
+                    f"({0.5 / h:.4g} Hz at solver.step = {h}) can destabilise the sampled loop: "
+                    f"lower solver.cutoff_hz or solver.step")
             if bar is not None:
                 bar.update(1)
             # mode update
@@ -389,7 +395,7 @@ class Simulator:
                         angles[hh, a] = free_now[i]
                     new = self._flexible_at(angles)
                     self.counters["mode_updates"] += 1
-                    eta_new, etad_new, info = map_state(fb, new, [c.M for c in s.comps], eta, etad)
+                    eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad)
                     i_max = int(np.argmax(dev))
                     hh, a = s.free_axes[i_max]
                     info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,

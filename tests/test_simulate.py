@@ -1,0 +1,225 @@
+"""The SADACS time loop: linear limit, rigid limit, mode updates, convergence, conservation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from sadacs import rigid as rb
+from sadacs.flexible import map_state
+from sadacs.loads import profile_value
+from sadacs.scenario import load_scenario, parse_scenario
+from sadacs.simulate import Simulator, simulate
+
+from .test_scenario import HUB_PLATE, raw
+
+
+def small(peak=1e-3, kind="bang_bang", duration=1.0, extra=()):
+    return load_scenario(HUB_PLATE, [f"loads.0.profile.peak={peak}", f'loads.0.profile.kind="{kind}"',
+                                     f"loads.0.profile.duration={duration}", *extra])
+
+
+def direct_linear(sc):
+    """The full merged component-mode model M x'' + K x = B u(t) (all component modes, rigid
+    modes included, no system-mode truncation) integrated exactly as one coupled first-order
+    system: the input is piecewise constant (bang-bang), so each sample step is one matrix
+    exponential of the augmented coupled system, independent of the modal decomposition."""
+    sim = Simulator(sc, cache_dir=False)
+    merged = sim.fb.merged
+    B = sim._input_map(merged)
+    C = sim._output_map(merged)
+    M, K = merged.M, merged.K
+    Minv = np.linalg.inv(M)
+    nx = merged.nx
+    h = sc.solver.step
+    n = int(round(sc.solver.duration / h))
+    t_out = h * np.arange(n + 1)
+    X = np.zeros((n + 1, 2 * nx))
+    cache = {}
+    for k in range(n):
+        u = sim.u_open(np.array([t_out[k] + 0.5 * h]))[0]   # constant over the step
+        key = tuple(np.round(u, 15))
+        if key not in cache:
+            A = np.zeros((2 * nx + 1, 2 * nx + 1))
+            A[:nx, nx:2 * nx] = np.eye(nx)
+            A[nx:2 * nx, :nx] = -Minv @ K
+            A[nx:2 * nx, -1] = Minv @ (B @ u)
+            cache[key] = sla.expm(A * h)
+        E = cache[key]
+        X[k + 1] = E[:-1, :-1] @ X[k] + E[:-1, -1]
+    out = {"hinge.shoulder.angle2": X[:, merged.theta_index[0]]}
+    r0 = sim.disp_rows[("panel", "tip")]
+    out["sensor.panel.tip.disp.z"] = X[:, :nx] @ C[r0 + 2]
+    return t_out, out
+
+
+def test_linear_limit_equals_direct_integration_of_merged_model():
+    sc = small(extra=["solver.cutoff_hz=1e6", "solver.duration=2.0"])   # all system modes retained
+    res = simulate(sc, cache_dir=False)
+    t, ref = direct_linear(sc)
+    for name, y in ref.items():
+        err = np.max(np.abs(res.column(name) - y)) / np.max(np.abs(y))
+        assert err < 1e-5, (name, err)
+
+
+def test_truncation_with_residual_converges_as_cutoff_rises():
+    """Sensor deflection error against the all-modes run: falls as the cutoff rises, and the
+    residual correction (eq 23) always helps."""
+    full = simulate(load_scenario(HUB_PLATE, ["loads.0.profile.peak=1e-3", "solver.duration=2.0",
+                                              "solver.cutoff_hz=1e6"]), cache_dir=False)
+    ch = "sensor.panel.tip.disp.z"
+    errs = []
+    for cut in (20.0, 70.0, 150.0):
+        for resid in (True, False):
+            sc = load_scenario(HUB_PLATE, ["loads.0.profile.peak=1e-3", "solver.duration=2.0",
+                                           f"solver.cutoff_hz={cut}", f"solver.residual={str(resid).lower()}"])
+            r = simulate(sc, cache_dir=False)
+            errs.append((cut, resid, np.max(np.abs(r.column(ch) - full.column(ch))) / np.max(np.abs(full.column(ch)))))
+    e = {(c, r): v for c, r, v in errs}
+    assert e[(20.0, True)] > e[(70.0, True)] > e[(150.0, True)]
+    for cut in (20.0, 70.0, 150.0):
+        assert e[(cut, True)] < e[(cut, False)]
+
+
+def rigid_only_scene():
+    d = raw()
+    d["components"]["plate"] = {"shape": "rigid", "mass": 21.6, "com": [1.0, 0, 0],
+                                "inertia": [[0.07, 0, 0], [0, 7.2, 0], [0, 0, 7.27]],
+                                "interfaces": {"root": {"point": [0.0, 0, 0]}},
+                                "sensors": {"tip": {"point": [2.0, 0, 0]}, "mid": {"point": [1.0, 0, 0]}}}
+    d["loads"][0]["profile"] = {"kind": "versine_bang_bang", "peak": 20.0, "start": 0.0, "duration": 1.0}
+    d["solver"]["duration"] = 2.0
+    return parse_scenario(d)
+
+
+def test_rigid_only_scene_reproduces_rigid_solver_and_skips_the_flexible_machinery():
+    sc = rigid_only_scene()
+    sim = Simulator(sc, cache_dir=False)
+    res = sim.run()
+    assert res.counters["eigensolutions"] == 0 and res.counters["merges"] == 0
+    assert sim.fb is None
+    h = sc.solver.step
+    n = int(round(sc.solver.duration / h))
+    prof = sc.loads[0].profile
+    nv = sim.packed.nv
+
+    def tau_fn(t):
+        tau = np.zeros(nv)
+        tau[6] = profile_value(prof, t)
+        return tau
+    t, Q, V = rb.integrate(sim.tree, sim.q0, sim.v0, h, n, tau_fn)
+    np.testing.assert_allclose(res.column("hinge.shoulder.angle2"), Q[:, 7], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(res.column("hinge.shoulder.rigid2"), Q[:, 7], rtol=0, atol=1e-13)
+    assert np.all(res.column("sensor.panel.tip.disp.z") == 0.0)
+
+
+def test_mode_update_where_nothing_moved_changes_nothing():
+    sim = Simulator(small(), cache_dir=False)
+    fb = sim.fb
+    rng = np.random.default_rng(1)
+    eta, v = rng.normal(size=fb.r), rng.normal(size=fb.r)
+    sim.mode_cache.clear()
+    again = sim._flexible_at(sim.system.initial_angles())
+    assert again is not fb
+    e2, v2, info = map_state(fb, again, sim.system.comps, eta, v)
+    np.testing.assert_allclose(e2, eta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-12)
+    assert info["residual_disp"] < 1e-12 and abs(info["energy_after"] / info["energy_before"] - 1) < 1e-12
+
+
+def slew_scene():
+    """A 90 degree PD slew. The controller is sampled at solver.step (ZOH): modes retained
+    above the control Nyquist frequency (50 Hz here) with this much rate feedback make the
+    sampled-data loop unstable (seen at cutoff 80 Hz with step 0.01, stable at step 0.002), so
+    the cutoff stays below it."""
+    d = raw()
+    d["loads"] = []
+    d["controllers"] = [{"kind": "gimbal_pd", "hinge": "shoulder", "axis": 2, "kp": 400.0, "kd": 300.0,
+                         "command": {"kind": "slew", "angle": np.pi / 2, "start": 0.0, "duration": 8.0}}]
+    d["solver"].update({"duration": 10.0, "step": 0.01, "cutoff_hz": 30.0})
+    sc = parse_scenario(d)
+    return sc
+
+
+def test_90_degree_slew_mode_updates_keep_flexible_energy():
+    res = simulate(slew_scene(), cache_dir=False)
+    ang = res.column("hinge.shoulder.angle2")
+    assert abs(ang[-1] - np.pi / 2) < 0.02
+    assert res.counters["mode_updates"] >= 15
+    for u in res.updates:
+        assert abs(u["energy_after"] - u["energy_before"]) <= 1e-3 * u["energy_before"], u
+        assert u["residual_disp"] < 0.05
+
+
+def test_rigid_step_convergence_order_4():
+    """RB channels converge at the RK4(-Munthe-Kaas) order when the rigid substeps are refined
+    (same sample period, so the sampled controller is the same system)."""
+    errs = []
+    sc0 = slew_scene()
+    d = sc0.model_dump()
+    # rigid channels only: no flexible modes or residual in the loop, coarse samples
+    d["solver"].update({"duration": 4.0, "step": 0.04, "rigid_substeps": 64, "cutoff_hz": 0.0,
+                        "residual": False})
+    ref = simulate(parse_scenario(d), cache_dir=False, mode_updates=False)
+    for sub in (1, 2, 4):
+        d["solver"]["rigid_substeps"] = sub
+        r = simulate(parse_scenario(d), cache_dir=False, mode_updates=False)
+        errs.append(np.max(np.abs(r.column("hinge.shoulder.rigid2") - ref.column("hinge.shoulder.rigid2"))))
+    p = np.polyfit(np.log([1, 0.5, 0.25]), np.log(errs), 1)[0]
+    assert 3.6 < p < 4.6, (errs, p)
+
+
+def test_flexible_step_convergence_order_2_for_smooth_loads():
+    """The FB is exact for held (ZOH) and piecewise-linear inputs; for a smooth load its first-
+    order hold makes the flexible response second order in the step."""
+    errs = []
+    hs = (0.02, 0.01, 0.005)
+    base = ["loads.0.profile.peak=1e-3", 'loads.0.profile.kind="versine_bang_bang"', "solver.duration=1.6",
+            "solver.cutoff_hz=1e6", "solver.rigid_substeps=4"]
+    ref = simulate(load_scenario(HUB_PLATE, base + ["solver.step=0.00125"]), cache_dir=False)
+    ch = "sensor.panel.tip.disp.z"
+    for h in hs:
+        r = simulate(load_scenario(HUB_PLATE, base + [f"solver.step={h}"]), cache_dir=False)
+        k = int(round(h / 0.00125))
+        errs.append(np.max(np.abs(r.column(ch) - ref.column(ch)[::k])))
+    p = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert 1.8 < p < 2.4, (errs, p)
+
+
+def test_free_floating_momentum_and_fb_energy():
+    d = raw()
+    d["bodies"][0]["angular_velocity"] = [0.05, -0.02, 0.1]
+    d["bodies"][0]["velocity"] = [0.3, 0.0, -0.1]
+    d["loads"][0]["profile"] = {"kind": "versine_bang_bang", "peak": 20.0, "start": 0.0, "duration": 1.0}
+    d["solver"].update({"duration": 3.0, "mode_updates": False})
+    sc = parse_scenario(d)
+    sim = Simulator(sc, cache_dir=False)
+    sim.run()
+    p0, L0 = rb.momentum(sim.tree, sim.q0, sim.v0)
+    p1, L1 = rb.momentum(sim.tree, sim.final_state["q"], sim.final_state["v"])
+    assert np.linalg.norm(L1 - L0) <= 1e-9 * np.linalg.norm(L0)
+    assert np.linalg.norm(p1 - p0) <= 1e-9 * np.linalg.norm(p0)
+    # FB energy is constant once the load has ended (undamped, no update)
+    energies = []
+    for dur in (1.5, 3.0):
+        d["solver"]["duration"] = dur
+        s2 = Simulator(parse_scenario(d), cache_dir=False)
+        s2.run()
+        f = s2.final_state
+        energies.append(f["fb"].energy(f["eta"], f["etad"]))
+    assert energies[0] > 0
+    assert abs(energies[1] / energies[0] - 1) < 1e-12
+
+
+def test_rigid_mass_matrix_equals_merged_rigid_subspace():
+    """The RB model and the structural merge describe the same rigid system: the linearised
+    RB mass matrix equals R^T M R of the merged model's rigid basis."""
+    for sc in (small(), load_scenario(HUB_PLATE, ["hinges.shoulder.angles=[0.2, 0.4, -0.3]",
+                                                 'hinges.shoulder.sequence="312"',
+                                                 "hinges.shoulder.free=[true, true, false]"])):
+        sim = Simulator(sc, cache_dir=False)
+        m = sim.fb.merged
+        R = m.rigid_basis
+        Mrb = rb.mass_matrix(sim.packed, sim.q0)
+        # to the rounding of the Craig-Bampton constraint modes (~1e-9, test_craig_bampton)
+        np.testing.assert_allclose(R.T @ m.M @ R, Mrb, rtol=1e-8, atol=1e-8 * np.abs(Mrb).max())

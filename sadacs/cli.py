@@ -18,6 +18,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="scenario TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one key of the file (TOML value); repeatable")
+    p.add_argument("--variant", default=None, help="apply a variant shipped in the file, e.g. 'ci'")
     p.add_argument("--cache-dir", default=None,
                    help="reduction/mode cache (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
 
@@ -55,7 +56,7 @@ def cmd_modes(args) -> int:
     from .scenario import load_scenario
     from .system import build_system
 
-    sc = load_scenario(args.file, args.overrides)
+    sc = load_scenario(args.file, args.overrides, args.variant)
     system = build_system(sc, _cache(args))
     comps = {}
     for b, c in zip(sc.bodies, system.comps):
@@ -94,7 +95,7 @@ def cmd_simulate(args) -> int:
     out = Path(args.output)
     if out.suffix not in (".csv", ".parquet"):
         raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
-    sc = load_scenario(args.file, args.overrides)
+    sc = load_scenario(args.file, args.overrides, args.variant)
     res = simulate(sc, _cache(args), progress=None if not args.quiet else False)
     res.write(out)
     c = res.counters

@@ -43,8 +43,7 @@ class Discretization:
     g1v: np.ndarray
 
 
-def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
-    """Exact FOH discretisation of ``x'' + 2 zeta omega x' + omega^2 x = f(t)``, f linear on [0, h]."""
+def _discretize_expm(omega, zeta, h):
     r = len(omega)
     A = np.zeros((r, 4, 4))
     A[:, 0, 1] = 1.0
@@ -55,11 +54,41 @@ def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
     E = sla.expm(A * h) if r else np.zeros((0, 4, 4))
     # f(s) = f0 + (f1 - f0) s / h  ->  f(0) = f0, f' = (f1 - f0)/h
     g1x = E[:, 0, 3] / h
-    g0x = E[:, 0, 2] - g1x
     g1v = E[:, 1, 3] / h
-    g0v = E[:, 1, 2] - g1v
-    return Discretization(h, E[:, 0, 0].copy(), E[:, 0, 1].copy(), E[:, 1, 0].copy(), E[:, 1, 1].copy(),
-                          g0x, g1x, g0v, g1v)
+    return (E[:, 0, 0], E[:, 0, 1], E[:, 1, 0], E[:, 1, 1], E[:, 0, 2] - g1x, g1x, E[:, 1, 2] - g1v, g1v)
+
+
+def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
+    """Exact FOH discretisation of ``x'' + 2 zeta omega x' + omega^2 x = f(t)``, f linear on [0, h].
+
+    Closed form for each underdamped mode (``wd = omega sqrt(1 - zeta^2)``): the homogeneous
+    transition, the response to a unit step and to a unit ramp ``s / h`` (particular solution
+    ``(s - 2 zeta / omega) / (h omega^2)``); modes with ``omega h < 0.05`` (where the closed form
+    cancels digits) use the matrix exponential of the augmented 4x4 system instead."""
+    omega = np.asarray(omega, float)
+    zeta = np.asarray(zeta, float)
+    w, z = omega, zeta
+    wd = w * np.sqrt(1.0 - z * z)
+    e = np.exp(-z * w * h)
+    c, sn = np.cos(wd * h), np.sin(wd * h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a12 = e * sn / wd
+        a11 = e * c + z * w * a12
+        a22 = e * c - z * w * a12
+        a21 = -w * w * a12
+        xs = (1.0 - a11) / (w * w)            # unit step, zero initial state
+        vs = a12
+        ar = 1.0 / (h * w * w)                 # unit ramp s/h: particular a s + b
+        br = -2.0 * z * ar / w
+        xr = ar * h + br - a11 * br - a12 * ar
+        vr = ar - a21 * br - a22 * ar
+    out = [a11, a12, a21, a22, xs - xr, xr, vs - vr, vr]
+    small = w * h < 0.05
+    if np.any(small):
+        ex = _discretize_expm(w[small], z[small], h)
+        for arr, val in zip(out, ex):
+            arr[small] = val
+    return Discretization(h, *[np.ascontiguousarray(a) for a in out])
 
 
 @dataclass
@@ -77,16 +106,21 @@ class FlexibleModel:
     Bm: np.ndarray
     Cm: np.ndarray
     D: np.ndarray
-    disc: Discretization | None = None
+    disc: dict | None = None
 
     @property
     def r(self) -> int:
         return len(self.omega)
 
     def discretized(self, h: float) -> Discretization:
-        if self.disc is None or self.disc.h != h:
-            self.disc = discretize(self.omega, self.zeta, h)
-        return self.disc
+        """Step maps for step h (cached per step length, to 1e-9 relative)."""
+        if self.disc is None:
+            self.disc = {}
+        key = round(h, 12)
+        d = self.disc.get(key)
+        if d is None:
+            d = self.disc[key] = discretize(self.omega, self.zeta, h)
+        return d
 
     def energy(self, eta: np.ndarray, v: np.ndarray) -> float:
         """Modal energy 0.5 sum(v^2 + omega^2 eta^2) (J, mass-normalised modes)."""

@@ -285,6 +285,12 @@ class Reference(_Model):
         return v
 
 
+class Variant(_Model):
+    """A named set of ``--set`` overrides shipped with the file (e.g. ``ci``: the CI size)."""
+    description: str = ""
+    overrides: list[str] = []
+
+
 class Scenario(_Model):
     name: str
     description: str = ""
@@ -297,6 +303,7 @@ class Scenario(_Model):
     outputs: Outputs = Outputs()
     solver: Solver = Solver()
     reference: Reference = Reference()
+    variants: dict[str, Variant] = {}
 
     # -- lookups -------------------------------------------------------------------------------
     def body(self, name: str) -> Body:
@@ -363,8 +370,10 @@ def apply_override(raw: dict, assignment: str) -> None:
         raise ScenarioError(f"--set {key}: {e.args[0]}") from None
 
 
-def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """Read, override, validate. Raises :class:`ScenarioError` naming file, key and reason."""
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
+                  variant: str | None = None) -> Scenario:
+    """Read, apply a shipped variant's overrides (``[variants.NAME]``), then ``overrides``, and
+    validate. Raises :class:`ScenarioError` naming file, key and reason."""
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text())
@@ -372,6 +381,11 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raise ScenarioError(f"{path}: no such scenario file") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    if variant is not None:
+        vs = raw.get("variants", {})
+        if variant not in vs:
+            raise ScenarioError(f"{path}: variants.{variant}: no such variant (defined: {sorted(vs)})")
+        overrides = list(vs[variant].get("overrides", [])) + list(overrides)
     for a in overrides:
         try:
             apply_override(raw, a)

@@ -301,6 +301,20 @@ class Simulator:
         return U
 
     # -- loop -----------------------------------------------------------------------------------
+    CHUNK = 4096   # steps whose open-loop inputs and commands are tabulated at once
+
+    def _tabulate(self, k0, k1, times, seg_ends, nsub):
+        """Open-loop inputs at the RK stage times of steps k0..k1-1 without inner breakpoints
+        (N, nsub, 3, n_in), and the controllers' commands at the sample times."""
+        h = self.opts.step
+        hs = h / nsub
+        base = times[k0:k1, None] + hs * np.arange(nsub)[None, :]
+        T3 = np.stack([base, base + 0.5 * hs, np.nextafter(base + hs, -np.inf)], axis=-1)
+        U3 = self.u_open(T3.ravel()).reshape(k1 - k0, nsub, 3, self.n_in)
+        cmds = [command_value(c.command, times[k0:k1]) if c.kind == "gimbal_pd" else None
+                for c in self.sc.controllers]
+        return U3, cmds
+
     def run(self, progress: bool | None = None) -> SimulationResult:
         t_start = time.perf_counter()
         sc, s = self.sc, self.system
@@ -309,21 +323,20 @@ class Simulator:
         times = h * np.arange(N + 1)
         nsub = self.opts.rigid_substeps
         # segment grid: sample times plus breakpoints strictly inside a step
-        bp = self.breakpoints
         seg_ends = [[] for _ in range(N)]
-        for b in bp:
+        for b in self.breakpoints:
             k = int(np.floor(b / h))
-            if 0 <= k < N and times[k] + 1e-12 * h < b < times[k + 1] - 1e-12 * h:
-                seg_ends[k].append(b)
+            if 0 <= k < N and times[k] + 1e-9 * h < b < times[k + 1] - 1e-9 * h:
+                seg_ends[k].append(float(b))
         q, v = self.q0.copy(), self.v0.copy()
         fb = self.fb
         r = fb.r if fb is not None else 0
         eta, etad = np.zeros(r), np.zeros(r)
         eta_n, etad_n = np.zeros(r), np.zeros(r)
         out = np.empty((N + 1, len(self.columns)))
-        u_ctrl = np.zeros(self.n_in)
         u_prev = np.zeros(self.n_in)         # total input held just before the current sample
         nb_, nv = self.packed.nb, self.packed.nv
+        nf, ir = self.n_free, self.i_root
         taus = np.zeros((3, nv))
         fext = np.zeros((3, nb_, 6))
         has_wrench = bool(self.wrench_pairs)
@@ -336,48 +349,66 @@ class Simulator:
         bar = _progress(N, progress)
         y = np.zeros(self.n_out)
         yd = np.zeros(self.n_out)
+        passive = any(np.any(hd.stiffness[hd.free] > 0) or np.any(hd.damping[hd.free] > 0) for hd in s.hinges)
+        has_ctrl = any(c.kind in ("gimbal_pd", "attitude_pd") for c in sc.controllers)
+        u_hold = np.zeros(self.n_in)
+        U3 = cmds = None
+        k0 = 0
+
+        def rb_step(q, v, U, hs):
+            taus[:, 6:] = U[:, :nf]
+            taus[:, :6] = U[:, ir:ir + 6]
+            if has_wrench:
+                fext[:] = 0.0
+                for jj, (kb, p) in enumerate(zip(wrench_body, wrench_point)):
+                    c0 = ir + 6 + 6 * jj
+                    F = U[:, c0:c0 + 3]
+                    fext[:, kb, :3] += F
+                    fext[:, kb, 3:] += U[:, c0 + 3:c0 + 6] + np.cross(p, F)
+                return rb.step_rk4(self.packed, q, v, hs, taus, fext)
+            return rb.step_rk4(self.packed, q, v, hs, taus)
+
         for k in range(N + 1):
-            tk = times[k]
+            if k < N and (U3 is None or k >= k0 + len(U3)):
+                k0 = k
+                U3, cmds = self._tabulate(k, min(N, k + self.CHUNK), times, seg_ends, nsub)
             if fb is not None:
                 y = fb.Cm @ eta + fb.D @ u_prev
                 yd = fb.Cm @ etad
             self._record(out[k], q, v, y, yd)
             if k == N:
                 break
-            u_ctrl = self._control(tk, q, v, y, yd)
-            u_fb_hold = u_ctrl + self._passive(q, v, y, yd)
-            edges = [tk] + seg_ends[k] + [times[k + 1]]
-            for a, b in zip(edges[:-1], edges[1:]):
-                hs = (b - a) / nsub
+            u_ctrl = self._control(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
+            u_fb_hold = u_ctrl + self._passive(q, v, y, yd) if passive else u_ctrl
+            if not seg_ends[k]:
+                Uk = U3[k - k0]
+                hs = h / nsub
                 for j in range(nsub):
-                    a_j = a + j * hs
-                    b_j = a_j + hs
-                    Ua = self.u_open(np.array([a_j, 0.5 * (a_j + b_j), np.nextafter(b_j, -np.inf)]))
-                    U = Ua + u_ctrl
-                    taus[:, :self.n_free + 6] = 0.0
-                    taus[:, 6:] = U[:, :self.n_free]
-                    taus[:, :6] = U[:, self.i_root:self.i_root + 6]
-                    if has_wrench:
-                        fext[:] = 0.0
-                        for jj, (kb, p) in enumerate(zip(wrench_body, wrench_point)):
-                            c0 = self.i_root + 6 + 6 * jj
-                            F = U[:, c0:c0 + 3]
-                            fext[:, kb, :3] += F
-                            fext[:, kb, 3:] += U[:, c0 + 3:c0 + 6] + np.cross(p, F)
-                        q, v = rb.step_rk4(self.packed, q, v, hs, taus, fext)
-                    else:
-                        q, v = rb.step_rk4(self.packed, q, v, hs, taus)
-                    self.counters["rhs_evals"] += 4
+                    q, v = rb_step(q, v, Uk[j] + u_ctrl, hs)
+                self.counters["rhs_evals"] += 4 * nsub
                 if fb is not None:
-                    u_a = self.u_open(np.array([a]))[0] + u_fb_hold
-                    u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_fb_hold
-                    d = fb.discretized(b - a) if abs((b - a) - h) > 1e-14 * h else fb.discretized(h)
-                    step_modal(d, eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
-                    eta, eta_n = eta_n, eta
-                    etad, etad_n = etad_n, etad
+                    u_a = Uk[0, 0] + u_fb_hold
+                    u_b = Uk[-1, 2] + u_fb_hold
+                    step_modal(fb.discretized(h), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
+                    eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                     u_prev = u_b
+            else:
+                edges = [times[k]] + seg_ends[k] + [times[k + 1]]
+                for a, b in zip(edges[:-1], edges[1:]):
+                    hs = (b - a) / nsub
+                    for j in range(nsub):
+                        a_j = a + j * hs
+                        T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
+                        q, v = rb_step(q, v, self.u_open(T) + u_ctrl, hs)
+                    self.counters["rhs_evals"] += 4 * nsub
+                    if fb is not None:
+                        u_a = self.u_open(np.array([a]))[0] + u_fb_hold
+                        u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_fb_hold
+                        step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
+                        eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
+                        u_prev = u_b
             self.counters["steps"] += 1
-            if not np.all(np.isfinite(q)) or (fb is not None and not np.all(np.isfinite(eta))):
+            if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
                 raise RuntimeError(
                     f"{sc.name}: the simulation diverged at t = {times[k + 1]:.6g} s. With feedback "
                     f"control, retained modes near or above the control Nyquist frequency "
@@ -401,7 +432,7 @@ class Simulator:
                     info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
                                  "angle_change_deg": float(np.degrees(dev[i_max]))})
                     updates.append(info)
-                    fb = self.fb_current = new
+                    fb = new
                     eta, etad = eta_new, etad_new
                     eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
                     merge_free = free_now.copy()
@@ -412,18 +443,19 @@ class Simulator:
         return SimulationResult(times, list(self.columns), out, dict(self.counters), updates)
 
     # -- controllers and passive hinge torques (held over a step) ----------------------------------
-    def _control(self, t, q, v, y, yd) -> np.ndarray:
+    def _control(self, j, cmds, q, v, y, yd) -> np.ndarray:
+        """Controller torques at the j-th sample of the current table (``cmds``)."""
         s = self.system
         u = np.zeros(self.n_in)
-        for c in self.sc.controllers:
+        for c, cmd in zip(self.sc.controllers, cmds):
             if c.kind == "gimbal_pd":
                 h = s.hinge_index(c.hinge)
                 i = s.hinges[h].free_index[c.axis - 1]
-                ang, rate, _ = command_value(c.command, t)
-                ref = s.hinges[h].angles[c.axis - 1] + float(ang)
+                ang, rate = cmd[0][j], cmd[1][j]
+                ref = s.hinges[h].angles[c.axis - 1] + ang
                 th = q[7 + i] + y[i]
                 thd = v[6 + i] + yd[i]
-                u[i] += c.kp * (ref - th) + c.kd * (float(rate) - thd)
+                u[i] += c.kp * (ref - th) + c.kd * (rate - thd)
             elif c.kind == "attitude_pd":
                 R = quat_to_matrix(q[3:7])
                 phi = y[self.root_rows + 3:self.root_rows + 6]

@@ -108,6 +108,40 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_reference(args) -> int:
+    from .scenario import load_scenario
+    from .simulate import write_table
+
+    out = Path(args.output)
+    if out.suffix not in (".csv", ".parquet"):
+        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+    sc = load_scenario(args.file, args.overrides, args.variant)
+    if args.rigid:
+        from reference.pinocchio_run import run_rigid
+        res = run_rigid(sc, cache_dir=_cache(args))
+        write_table(res.to_frame(), out)
+        print(f"{sc.name}: Pinocchio rigid run, {res.counters['steps']} steps, "
+              f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
+        return 0
+    from reference.exudyn_model import run_reference
+    ref = run_reference(sc, step=args.step, progress=not args.quiet)
+    write_table(ref.result.to_frame(), out)
+    print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {ref.wall_s:.3f} s -> {out}", file=sys.stderr)
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from comparisons.compare import compare_scenario
+
+    summary = compare_scenario(args.file, args.out, args.overrides, args.variant, repeats=args.repeats,
+                               matched=not args.no_matched, cache_dir=_cache(args),
+                               progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    sp = {s["kind"]: s for s in summary["speed"]}
+    print(f"{summary['scenario']}: max nrms error {summary['accuracy_nrms_max']:.3g}; speedup "
+          + ", ".join(f"{k} {v['speedup_total']:.3g}x" for k, v in sp.items()))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
@@ -126,6 +160,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log", help="write counters and the mode-update log to this JSON file")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("reference", help="the high-fidelity reference (Exudyn), or --rigid (Pinocchio)")
+    _add_common(p)
+    p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
+    p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
+    p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_reference)
+
+    p = sub.add_parser("compare", help="fast solver against the reference: tables, figures, report")
+    _add_common(p)
+    p.add_argument("--out", default=None, help="report folder (default reports/<scenario name>)")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats of the fast solver (median)")
+    p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_compare)
 
     args = ap.parse_args(argv)
     try:

@@ -129,7 +129,7 @@ class Simulator:
 
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
-                 mode_updates: bool | None = None):
+                 mode_updates: bool | None = None, flexible: bool = True):
         t0 = time.perf_counter()
         self.sc = sc = scenario
         self.system = system or build_system(sc, cache_dir)
@@ -149,7 +149,7 @@ class Simulator:
         self._layout_inputs()
         self._layout_outputs()
         self._open_loop()
-        self.flexible = s.flexible
+        self.flexible = s.flexible and flexible
         self.mode_cache: dict = {}
         self.fb: FlexibleModel | None = None
         if self.flexible:

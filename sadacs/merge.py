@@ -151,55 +151,50 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         for hd in system.hinges:
             for a in np.flatnonzero(hd.free):
                 K[theta_index[hd.free_index[a]], theta_index[hd.free_index[a]]] += hd.stiffness[a]
-    R = rigid_basis(system, L, theta_index, nx, angles)
+    R = rigid_basis(system, offsets, theta_index, nx, angles)
     return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs)
 
 
-def rigid_body_motions(system: System, angles: np.ndarray, root_motion: np.ndarray,
-                       dtheta: np.ndarray) -> list[np.ndarray]:
-    """Linearised rigid motion [u, theta] (6,) of each body at its component origin, in its
-    component frame, for a root motion (6,) at the root origin and free-axis rotations (n_free,)."""
+def rigid_body_motions(system: System, angles: np.ndarray) -> list[np.ndarray]:
+    """Linearised rigid motion of each body: (6, 6 + n_free) per body, [u, theta] at its
+    component origin in its component frame, for unit root motions (6, at the root origin in
+    the root frame) and unit rotations of each free gimbal axis."""
+    nr = 6 + system.n_free
     mot = [None] * system.n_bodies
-    mot[system.order[0]] = np.asarray(root_motion, float)
+    root = np.zeros((6, nr))
+    root[:, :6] = np.eye(6)
+    mot[system.order[0]] = root
     for b in system.order[1:]:
-        hd = system.hinges[system.hinge_of[b]]
+        h = system.hinge_of[b]
+        hd = system.hinges[h]
         pcomp, comp = system.comps[hd.p_body], system.comps[b]
-        m_port = transport(pcomp.interface_points[hd.port]) @ mot[hd.p_body]
-        C = hinge_rotation(system, system.hinge_of[b], angles[system.hinge_of[b]])
-        m_q = _block6(C) @ m_port
+        m_q = _block6(hinge_rotation(system, h, angles[h])) @ (transport(pcomp.interface_points[hd.port]) @ mot[hd.p_body])
         free = np.flatnonzero(hd.free)
         if len(free):
-            m_q[3:] += hd.q_triad @ Qi_matrix(hd.axes, angles[system.hinge_of[b]])[:, free] @ dtheta[hd.free_index[free]]
+            m_q[3:, 6 + hd.free_index[free]] += hd.q_triad @ Qi_matrix(hd.axes, angles[h])[:, free]
         mot[b] = transport(-comp.interface_points[hd.inboard]) @ m_q
     return mot
 
 
 def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
-    """Reduced coordinates z (n,) of a body moving rigidly by ``motion`` [u, theta] at its origin."""
+    """Reduced coordinates z (n, k) of a body moving rigidly by ``motion`` (6, k) [u, theta] at
+    its component origin."""
     if comp.rigid:
         return motion.copy()
-    z = np.zeros(comp.n)
+    z = np.zeros((comp.n,) + motion.shape[1:])
     for i, p in enumerate(comp.interface_points):
         z[comp.n_fixed + 6 * i: comp.n_fixed + 6 * i + 6] = transport(p) @ motion
     return z
 
 
-def rigid_basis(system: System, L, theta_index, nx, angles) -> np.ndarray:
+def rigid_basis(system: System, offsets, theta_index, nx, angles) -> np.ndarray:
     """(nx, 6 + n_free) linearised rigid modes in merged coordinates."""
-    offsets, _, _ = layout(system)
     nr = 6 + system.n_free
     R = np.zeros((nx, nr))
-    for k in range(nr):
-        root = np.zeros(6)
-        dth = np.zeros(system.n_free)
-        if k < 6:
-            root[k] = 1.0
-        else:
-            dth[k - 6] = 1.0
-        mot = rigid_body_motions(system, angles, root, dth)
-        for b in system.order:
-            z = body_coordinates_of_rigid_motion(system.comps[b], mot[b])
-            start, indep, _ = offsets[b]
-            R[start:start + len(indep), k] = z[indep]
-        R[theta_index, k] = dth
+    mot = rigid_body_motions(system, angles)
+    for b in system.order:
+        z = body_coordinates_of_rigid_motion(system.comps[b], mot[b])
+        start, indep, _ = offsets[b]
+        R[start:start + len(indep)] = z[indep]
+    R[theta_index, 6:] = np.eye(system.n_free)
     return R

@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import rigid as rb
 from .components import transport
@@ -247,13 +248,17 @@ class Simulator:
         if hit is not None:
             self.counters["mode_cache_hits"] += 1
             return hit
-        merged = merge(self.system, angles, springs=False)
-        self.counters["merges"] += 1
-        cut = self.opts.cutoff_hz
-        modes = system_modes(merged, self.system, cutoff_hz=cut, count=self.retained_override)
-        self.counters["eigensolutions"] += 1
-        fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
-                            self.opts.modal_damping, self.residual)
+        # merged models are small dense problems: one BLAS thread is faster than several
+        # (and much faster on a loaded machine)
+        with threadpool_limits(limits=1, user_api="blas"):
+            merged = merge(self.system, angles, springs=False)
+            self.counters["merges"] += 1
+            cut = self.opts.cutoff_hz
+            modes = system_modes(merged, self.system, cutoff_hz=cut, count=self.retained_override,
+                                 subset=True)
+            self.counters["eigensolutions"] += 1
+            fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
+                                self.opts.modal_damping, self.residual)
         self.mode_cache[key] = fb
         return fb
 

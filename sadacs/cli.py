@@ -142,6 +142,14 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_gate(args) -> int:
+    from comparisons.gate import BASELINE, THRESHOLDS, run_gate
+
+    return run_gate(args.scenario or None, args.overrides, Path(args.thresholds or THRESHOLDS),
+                    Path(args.baseline or BASELINE), args.update_baseline,
+                    log=lambda m: print(m, file=sys.stderr))
+
+
 def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
@@ -176,6 +184,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("gate", help="CI validation gate over the scenario library")
+    p.add_argument("--scenario", action="append", default=[], help="only this scenario (repeatable)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key in every gated scenario (e.g. to check the gate fails)")
+    p.add_argument("--thresholds", default=None, help="thresholds file (default comparisons/gate_thresholds.toml)")
+    p.add_argument("--baseline", default=None, help="baseline file (default reports/gate_baseline.json)")
+    p.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
+    p.set_defaults(func=cmd_gate, file="(gate)")
 
     args = ap.parse_args(argv)
     try:

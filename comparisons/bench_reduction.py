@@ -19,11 +19,21 @@ repeat, median of the repeats (wall time, ``time.perf_counter``):
 
 Every case also checks that the fixed-interface frequencies agree (``max_rel_freq_diff``).
 Writes ``DIR/bench_reduction.csv`` and ``DIR/bench_reduction.md`` (default DIR = reports).
+
+BLAS threads: run as a script, the benchmark sets ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS``
+to 1 unless they are already set (before numpy is imported). On a shared 2-core machine the
+multithreaded OpenBLAS made ARPACK's internal orthogonalisation (``dsaupd``) ~50x slower for
+*both* codes (5.3 s instead of 1.1 s for a 5335-node reduction) and the timings erratic.
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+if __name__ == "__main__":
+    for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_v, "1")
+
+import argparse
 import platform
 import statistics
 import sys
@@ -110,6 +120,7 @@ def _environment() -> dict:
         exv = "?"
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
             "exudyn": exv, "cpus": os.cpu_count(), "machine": platform.machine(),
+            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
             "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "unset")}
 
 
@@ -156,9 +167,24 @@ def write_report(rows: list[dict], out: Path, repeats: int, n_modes: int) -> Non
     else:
         lines.append("With `keep_shapes=True` ours is slower at: " +
                      ", ".join(f"{r['element']} {r['nodes']} nodes ({r['speedup_shapes']:.2f})" for r in slow_s) + ".")
-    lines += ["", "Why: both factorise K_II with SuperLU and run ARPACK shift-invert with the same "
-              "settings; Exudyn factorises K_II twice (inside `eigsh(sigma=0)` and again for the static "
-              "modes), ours once, reused as the shift-invert operator.",
+    lines += ["", "## Where the time goes", "",
+              "Both codes factorise K_II with SuperLU and run ARPACK shift-invert (`eigsh(sigma=0)`) with "
+              "the same settings; Exudyn factorises K_II twice (inside `eigsh` and again for the static "
+              "modes), ours once, reused as the shift-invert operator. The ARPACK iterations dominate "
+              "(e.g. hex27, 5335 nodes, one thread: 0.25 s per factorisation, 0.5-0.6 s for the 65-77 "
+              "shift-invert solves, plus ARPACK's own work), so the number of solves decides.",
+              "",
+              "Measured while writing this benchmark (hex27, 615 nodes, 20 modes, counted solves): "
+              "`reduce_component` uses the deterministic start vector `v0 = linspace(1, 2, n_I)`, with "
+              "which ARPACK needs 75 solves where a generic start vector (ARPACK's own random one, or "
+              "`default_rng(12345).standard_normal(n_I)`, equally deterministic) needs 64. With the "
+              "latter start vector ours measured 1.05-1.33x faster than Exudyn at 615-5335 nodes "
+              "(hex27 and hex8i) instead of 0.80-1.07x. Also `M_II` is kept in CSC format, whose "
+              "matrix-vector product is slower than CSR's (ARPACK applies M at every iteration).",
+              "",
+              "BLAS threads: this run uses " + env["OPENBLAS_NUM_THREADS"] + " OpenBLAS thread(s). "
+              "On this shared 2-core machine, multithreaded OpenBLAS made ARPACK's `dsaupd` ~50x "
+              "slower for both codes (a 5335-node reduction: 5.3 s instead of 1.1 s).",
               "", "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), ""]
     (out / "bench_reduction.md").write_text("\n".join(lines))
 
@@ -169,7 +195,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--modes", type=int, default=20, help="fixed-interface modes")
     ap.add_argument("--out", default="reports")
+    ap.add_argument("--from-csv", default=None, help="rewrite the report from an earlier CSV, no timing")
     args = ap.parse_args(argv)
+    if args.from_csv:
+        import pandas as pd
+        rows = pd.read_csv(args.from_csv, dtype={"divisions": str}).to_dict("records")
+        write_report(rows, Path(args.out), args.repeats, int(rows[0]["modes"]))
+        print(f"wrote {Path(args.out) / 'bench_reduction.md'} and .csv")
+        return 0
     cases = QUICK if args.quick else CASES
     rows = run(cases, args.repeats, args.modes)
     write_report(rows, Path(args.out), args.repeats, args.modes)

@@ -44,9 +44,12 @@ Hinges (the Euler angles are ``E = Rot(a1, th1) Rot(a2, th2) Rot(a3, th3)``, ``s
       marker frames. This realises every one of the 12 sequences (Tait-Bryan and proper Euler)
       and every free pattern exactly, including a locked middle angle between two free axes,
       which ``ObjectJointGeneric`` (fixed x-y-z order, dot-product constraints) cannot express.
-      The rings add a little inertia at the hinge point; its effect on the linearised
-      frequencies is measured in ``tests/test_exudyn_linear.py`` (relative change ~1e-9 for the
-      default 1e-4 kg / 1e-8 kg m^2).
+      The rings add a little inertia at the hinge point. Measured on hub-plate with 3 free axes
+      and springs (``tests/test_exudyn_linear.py::test_ring_mass_effect``): the default
+      1e-4 kg / 1e-8 kg m^2 rings change the first 10 frequencies by 3e-7 (123, or 313 at a
+      middle angle of 1.2 rad) to 1.1e-6 (313 at 0.2 rad, where ring rotations are amplified by
+      1/sin(0.2)) relative to 1e-8 kg / 1e-12 kg m^2 rings; the change is proportional to the
+      ring inertia (1 g / 1e-6 kg m^2 rings: 2e-5 to 1.1e-4).
 
     Gimbal springs/dampers (``stiffness`` / ``damping`` > 0 on a free axis) are
     ``ObjectConnectorTorsionalSpringDamper`` on the *same* two markers as that axis' revolute
@@ -151,7 +154,7 @@ def exudyn_component_modes(comp: FEComponent, reference: int | str = 0, n_modes:
     fem.ComputeHurtyCraigBamptonModes(
         boundaryNodesList=[list(map(int, b)) for b in bnodes], nEigenModes=n_eig,
         useSparseSolver=use_sparse_solver, computationMode=exu.FEM.HCBstaticModeSelection.RBE2,
-        excludeRigidBodyMotion=True)
+        excludeRigidBodyMotion=True, timerTreshold=10**12)   # (Exudyn's spelling) no timer prints
     seconds = time.perf_counter() - t0
     n_static = 6 * (len(order) - 1)
     B = fem.modeBasis["matrix"]
@@ -457,7 +460,8 @@ def build_exudyn(system_or_scenario, angles=None, n_modes: dict | int | None = N
             seg.append(list(range(free[j] + 1, free[j + 1])))
         seg.append(list(range(free[-1] + 1, 3)))
         Lk = [_prod_rot(ax, a, s) for s in seg]
-        # previous link: (body index or ring handle, interface, base rotation in its frame)
+        # previous link: ("body", body index, base) or ("ring", ring object, base); base = rotation
+        # of the frame before the next free axis, in that link's frame
         prev = ("body", hd.p_body, hd.p_triad @ Lk[0])
         R_prev = R[hd.p_body] @ hd.p_triad @ Lk[0]          # N orientation of the frame before axis
         x = hinge_point[h]

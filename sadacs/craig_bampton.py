@@ -155,9 +155,10 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
         w2 = np.maximum(w2, 0.0)
     elif n_f > 0:
         op = spla.LinearOperator(K_II.shape, matvec=lu.solve, dtype=float)
-        # deterministic start vector: the same inputs give the same modes, bit for bit
-        v0 = np.linspace(1.0, 2.0, len(interior))
-        w2, Phi = spla.eigsh(K_II, k=n_f, M=M_II, sigma=0.0, which="LM", OPinv=op, v0=v0)
+        # deterministic but generic start vector: the same inputs give the same modes, bit for
+        # bit, without the extra iterations a smooth start vector costs
+        v0 = np.random.default_rng(12345).standard_normal(len(interior))
+        w2, Phi = spla.eigsh(K_II, k=n_f, M=M_II.tocsr(), sigma=0.0, which="LM", OPinv=op, v0=v0)
         order = np.argsort(w2)
         w2, Phi = w2[order], Phi[:, order]
         # sign convention: the largest-magnitude entry of each mode is positive
@@ -182,6 +183,14 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     Mr[n_f:, :n_f] = M_FC.T
     Mr[n_f:, n_f:] = 0.5 * (M_CC + M_CC.T)
     Kr[:n_f, :n_f] = np.diag(w2)
+    # K_CC annihilates the rigid motions exactly in exact arithmetic; rounding of the sparse
+    # solve leaves ~1e-13 |K| there, which would act as a spurious gimbal stiffness. Project it
+    # out (with one interface K_CC is then zero to rounding of the projection).
+    Gc = np.vstack([transport(itf.point) for itf in comp.interfaces])       # (6m, 6) rigid motions
+    Pc = np.eye(n_c) - Gc @ np.linalg.solve(Gc.T @ Gc, Gc.T)
+    K_CC = Pc @ (0.5 * (K_CC + K_CC.T)) @ Pc
+    if m == 1:
+        K_CC = np.zeros_like(K_CC)
     Kr[n_f:, n_f:] = 0.5 * (K_CC + K_CC.T)
 
     # full nodal shapes, only rows that are needed (sensors) unless asked for all

@@ -449,25 +449,38 @@ class Simulator:
 
     # -- controllers and passive hinge torques (held over a step) ----------------------------------
     def _control(self, j, cmds, q, v, y, yd) -> np.ndarray:
-        """Controller torques at the j-th sample of the current table (``cmds``)."""
+        """Controller torques at the j-th sample of the current table (``cmds``), from the total
+        motion: rigid state (q, v) plus the FB outputs (y, yd)."""
+        theta = q[7:] + y[:self.n_free]
+        theta_dot = v[6:] + yd[:self.n_free]
+        R_root = w_root = None
+        if self.attitude_ctrl:
+            r0 = self.root_rows
+            R_root = quat_to_matrix(q[3:7]) @ exp_so3(y[r0 + 3:r0 + 6])
+            w_root = v[3:6] + yd[r0 + 3:r0 + 6]
+        return self.control_law(j, cmds, theta, theta_dot, R_root, w_root)
+
+    def control_law(self, j, cmds, theta, theta_dot, R_root=None, w_root=None) -> np.ndarray:
+        """The controllers of the scenario as a function of the total motion they sense (shared
+        with the reference, so both codes close the same loops):
+
+        theta, theta_dot : (n_free,) total Euler angles and rates of the free axes (rad, rad/s).
+        R_root : (3, 3) total attitude R_{N<-root reference frame}; w_root : (3,) its angular
+        velocity in that frame (needed by ``attitude_pd`` only).
+        ``gimbal_pd``: ``kp (theta_c - theta) + kd (rate_c - theta_dot)`` on its axis, with
+        theta_c = initial angle + command. ``attitude_pd``: torque ``-kp log(R_c^T R) - kd w`` on
+        the root (root frame). Returns the input vector u (n_in,)."""
         s = self.system
         u = np.zeros(self.n_in)
         for c, cmd in zip(self.sc.controllers, cmds):
             if c.kind == "gimbal_pd":
                 h = s.hinge_index(c.hinge)
                 i = s.hinges[h].free_index[c.axis - 1]
-                ang, rate = cmd[0][j], cmd[1][j]
-                ref = s.hinges[h].angles[c.axis - 1] + ang
-                th = q[7 + i] + y[i]
-                thd = v[6 + i] + yd[i]
-                u[i] += c.kp * (ref - th) + c.kd * (rate - thd)
+                ref = s.hinges[h].angles[c.axis - 1] + cmd[0][j]
+                u[i] += c.kp * (ref - theta[i]) + c.kd * (cmd[1][j] - theta_dot[i])
             elif c.kind == "attitude_pd":
-                R = quat_to_matrix(q[3:7])
-                phi = y[self.root_rows + 3:self.root_rows + 6]
-                w = v[3:6] + yd[self.root_rows + 3:self.root_rows + 6]
-                R_tot = R @ exp_so3(phi)
-                err = log_so3(quat_to_matrix(c.attitude).T @ R_tot)
-                u[self.i_root + 3:self.i_root + 6] += -c.kp * err - c.kd * w
+                err = log_so3(quat_to_matrix(c.attitude).T @ R_root)
+                u[self.i_root + 3:self.i_root + 6] += -c.kp * err - c.kd * w_root
         return u
 
     def _passive(self, q, v, y, yd) -> np.ndarray:

@@ -286,10 +286,9 @@ def test_weak_spring_agrees_when_rigid_stiffness_is_exact():
     assert np.abs(lm.flexible_hz[:10] / sm.hz[:10] - 1).max() < 1e-7
 
 
-@pytest.mark.xfail(reason="sadacs.craig_bampton: K_CC of a one-interface component is ~1e-4 N/m of "
-                          "round-off instead of 0 (K_CC eigenvalues -2e-5..9e-4), a spurious gimbal "
-                          "stiffness: a 2 N m/rad spring mode is off by 2.5e-5", strict=False)
 def test_weak_spring_against_merge():
+    """A weak gimbal spring (2 N m/rad) is sensitive to any spurious constraint-mode stiffness:
+    sadacs.craig_bampton projects the rigid motions out of K_CC (before: 2.5e-5 off)."""
     system = _weak_spring_system()
     sm = system_modes(merge(system, None, springs=True), system)
     lm = linearized_frequencies(system)

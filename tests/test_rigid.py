@@ -13,12 +13,14 @@ pin = pytest.importorskip("pinocchio")
 from reference import pinocchio_model as pm  # noqa: E402
 
 REL = 1e-9
-HSET = settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+HSET = settings(max_examples=int(__import__("os").environ.get("RIGID_EXAMPLES", 40)), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def rel_err(a, b):
+def rel_err(a, b, floor=1e-3):
+    """Norm-wise relative error; the floor (quantities here are O(1e-2..1e3)) keeps an exactly
+    zero reference (e.g. nle of a lone spinning sphere) from turning round-off into failure."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12)
+    return np.linalg.norm(a - b) / max(np.linalg.norm(b), floor)
 
 
 # ------------------------------------------------------------------------------------------

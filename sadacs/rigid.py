@@ -159,7 +159,7 @@ class PackedTree:
     """
 
     __slots__ = ("tree", "nb", "nl", "nf", "nq", "nv", "I", "F", "work", "zero_fext",
-                 "scratch", "dof_joint", "dof_axis", "joint_axes", "q_shape", "v_shape")
+                 "zero_fext3", "zero_taus", "scratch", "dof_joint", "dof_axis", "joint_axes", "q_shape", "v_shape")
 
     def __repr__(self):
         return f"PackedTree(nb={self.nb}, nf={self.nf}, nq={self.nq}, nv={self.nv})"
@@ -270,6 +270,10 @@ def compile_tree(tree: RigidTree) -> PackedTree:
     pt.I, pt.F = Itab, Ftab
     pt.work = np.zeros((nl, _NW))
     pt.zero_fext = np.zeros((nb, 6))
+    pt.zero_fext3 = np.zeros((3, nb, 6))
+    pt.zero_taus = np.zeros((3, pt.nv))
+    for z in (pt.zero_fext, pt.zero_fext3, pt.zero_taus):
+        z.flags.writeable = False
     pt.scratch = np.zeros((16, max(pt.nv, 12)))
     pt.dof_joint = np.array(dof_joint, dtype=np.int64)
     pt.dof_axis = np.array(dof_axis, dtype=np.int64)
@@ -966,6 +970,19 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
 
 
 @nb.njit(**_JIT)
+def _step_entry(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
+    nbod = fexts.shape[1]
+    nl = I.shape[0] - nbod
+    if q.ndim != 1 or v.ndim != 1 or q.shape[0] != nl + 6 or v.shape[0] != nl + 5:
+        raise ValueError("q, v have the wrong shapes for this tree (nq = 7 + nf, nv = 6 + nf)")
+    if taus.ndim != 2 or taus.shape[0] != 3 or taus.shape[1] != nl + 5:
+        raise ValueError("tau_stages must have shape (3, nv)")
+    if fexts.ndim != 3 or fexts.shape[0] != 3 or fexts.shape[2] != 6:
+        raise ValueError("f_ext_stages must have shape (3, nbodies, 6)")
+    _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout)
+
+
+@nb.njit(**_JIT)
 def _integrate_free(I, F, q0, v0, h, n, W, Z, Q, V):
     """n RKMK4 steps with no applied loads (springs and dampers only)."""
     nv = v0.shape[0]
@@ -1591,21 +1608,23 @@ def step_rk4(tree, q, v, h, tau_stages=None, f_ext_stages=None) -> tuple[np.ndar
     ``R0 exp(phi)`` with ``phi' = dexpinv_so3(phi, omega)`` integrated by the same tableau, so
     it is 4th order and exactly on SO(3) (unit quaternion). Returns (q_new, v_new)."""
     pt = tree if type(tree) is PackedTree else compile_tree(tree)
-    q, v = _f64(q), _f64(v)
-    _check_len(q, pt.nq, "q")
-    _check_len(v, pt.nv, "v")
-    taus = np.zeros((3, pt.nv)) if tau_stages is None else _f64(tau_stages)
-    if taus.shape != (3, pt.nv):
-        raise ValueError(f"tau_stages must be (3, {pt.nv})")
+    if type(q) is not np.ndarray or q.dtype is not _F64:
+        q = _f64(q)
+    if type(v) is not np.ndarray or v.dtype is not _F64:
+        v = _f64(v)
+    if tau_stages is None:
+        taus = pt.zero_taus
+    elif type(tau_stages) is not np.ndarray or tau_stages.dtype is not _F64:
+        taus = _f64(tau_stages)
+    else:
+        taus = tau_stages
     if f_ext_stages is None:
-        fx, has = np.zeros((3, pt.nb, 6)), False
+        fx, has = pt.zero_fext3, False
     else:
         fx, has = _f64(f_ext_stages), True
-        if fx.shape != (3, pt.nb, 6):
-            raise ValueError(f"f_ext_stages must be (3, {pt.nb}, 6)")
     qn = np.empty(pt.nq)
     vn = np.empty(pt.nv)
-    _step_core(pt.I, pt.F, q, v, float(h), taus, fx, has, pt.work, pt.scratch, qn, vn)
+    _step_entry(pt.I, pt.F, q, v, float(h), taus, fx, has, pt.work, pt.scratch, qn, vn)
     return qn, vn
 
 

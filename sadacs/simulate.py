@@ -15,9 +15,15 @@ Sampled-data frame at ``solver.step`` (the control and output period):
    system is merged again at the RB angles, its modes recomputed (or taken from the cache of
    configurations already seen), and the flexible state carried across (flexible.map_state).
 
-Gimbal springs/dampers act inside the RB stages on the rigid angles and, as held torques from
-the total motion, on the FB (the FB modes are those of the spring-free merge, whose rigid
-subspace is exactly what the RB integrates).
+Gimbal springs and dampers split exactly as the linear model does. With ``x = R y + S eta``
+(R the rigid motions the RB integrates: 6 free-floating + every free axis; S the flexible modes,
+M-orthogonal to R): the RB carries ``-k theta_rigid - c theta_dot_rigid`` inside its stages and
+receives the flexible part ``-k y_theta - c y_theta_dot`` as a held torque; the FB modes are
+computed with the springs in K on the complement of R, so the spring's action on the flexible
+angle is inside the modes; the FB receives the rigid part ``-k theta_rigid - c theta_dot_rigid``
+with a first-order hold between the RB states at both ends of the step; the dampers' action on
+the flexible angles enters the modal damping by its diagonal (``zeta_i += c phi_i^2 /
+(2 omega_i)``, the usual approximation of non-proportional damping).
 
 Open loop, RB and FB are independent: the FB sees only the loads (gimbal torques, wrenches),
 the RB only the loads and the controllers. Nothing the scene does not need is built: no
@@ -149,6 +155,8 @@ class Simulator:
                          "reduction_cache_hits": s.stats.get("cache_hits", 0)}
         self._layout_inputs()
         self._layout_outputs()
+        self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
+        self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         self._open_loop()
         self.flexible = s.flexible and flexible
         self.mode_cache: dict = {}
@@ -251,14 +259,17 @@ class Simulator:
         # merged models are small dense problems: one BLAS thread is faster than several
         # (and much faster on a loaded machine)
         with threadpool_limits(limits=1, user_api="blas"):
-            merged = merge(self.system, angles, springs=False)
+            merged = merge(self.system, angles, springs=True)
             self.counters["merges"] += 1
             cut = self.opts.cutoff_hz
             modes = system_modes(merged, self.system, cutoff_hz=cut, count=self.retained_override,
-                                 subset=True)
+                                 subset=True, remove="all")
             self.counters["eigensolutions"] += 1
             fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
                                 self.opts.modal_damping, self.residual)
+            if np.any(self.c_axis > 0) and fb.r:
+                phi = fb.S[merged.theta_index]                 # (n_free, r)
+                fb.zeta = fb.zeta + (self.c_axis @ phi ** 2) / (2.0 * fb.omega)
         self.mode_cache[key] = fb
         return fb
 
@@ -384,16 +395,27 @@ class Simulator:
             if k == N:
                 break
             u_ctrl = self._control(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
-            u_fb_hold = u_ctrl + self._passive(q, v, y, yd) if passive else u_ctrl
+            u_rb = u_ctrl
+            if passive:
+                # flexible part of the spring/damper torques, held, to the RB
+                u_rb = u_ctrl.copy()
+                u_rb[:nf] += -self.k_axis * y[:nf] - self.c_axis * yd[:nf]
+                sp_a = self._spring_rigid(q, v)
             if not seg_ends[k]:
                 Uk = U3[k - k0]
                 hs = h / nsub
                 for j in range(nsub):
-                    q, v = rb_step(q, v, Uk[j] + u_ctrl, hs)
+                    q, v = rb_step(q, v, Uk[j] + u_rb, hs)
                 self.counters["rhs_evals"] += 4 * nsub
                 if fb is not None:
-                    u_a = Uk[0, 0] + u_fb_hold
-                    u_b = Uk[-1, 2] + u_fb_hold
+                    u_a = Uk[0, 0] + u_ctrl
+                    u_b = Uk[-1, 2] + u_ctrl
+                    if passive:
+                        # rigid part of the spring/damper torques, first-order hold, to the FB
+                        sp_b = self._spring_rigid(q, v)
+                        u_a = u_a + sp_a
+                        u_b = u_b + sp_b
+                        sp_a = sp_b
                     step_modal(fb.discretized(h), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                     eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                     u_prev = u_b
@@ -404,11 +426,16 @@ class Simulator:
                     for j in range(nsub):
                         a_j = a + j * hs
                         T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
-                        q, v = rb_step(q, v, self.u_open(T) + u_ctrl, hs)
+                        q, v = rb_step(q, v, self.u_open(T) + u_rb, hs)
                     self.counters["rhs_evals"] += 4 * nsub
                     if fb is not None:
-                        u_a = self.u_open(np.array([a]))[0] + u_fb_hold
-                        u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_fb_hold
+                        u_a = self.u_open(np.array([a]))[0] + u_ctrl
+                        u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl
+                        if passive:
+                            sp_b = self._spring_rigid(q, v)
+                            u_a = u_a + sp_a
+                            u_b = u_b + sp_b
+                            sp_a = sp_b
                         step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                         eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                         u_prev = u_b
@@ -483,13 +510,10 @@ class Simulator:
                 u[self.i_root + 3:self.i_root + 6] += -c.kp * err - c.kd * w_root
         return u
 
-    def _passive(self, q, v, y, yd) -> np.ndarray:
-        """Spring/damper torques from the total motion, for the FB (the RB has them inside)."""
+    def _spring_rigid(self, q, v) -> np.ndarray:
+        """Spring/damper torques of the rigid angles as an input vector (for the FB)."""
         u = np.zeros(self.n_in)
-        for i, (h, a) in enumerate(self.system.free_axes):
-            hd = self.system.hinges[h]
-            if hd.stiffness[a] or hd.damping[a]:
-                u[i] = -hd.stiffness[a] * (q[7 + i] + y[i]) - hd.damping[a] * (v[6 + i] + yd[i])
+        u[:self.n_free] = -self.k_axis * q[7:] - self.c_axis * v[6:]
         return u
 
     # -- channel recovery --------------------------------------------------------------------------

@@ -28,9 +28,11 @@ def direct_linear(sc):
     merged = sim.fb.merged
     B = sim._input_map(merged)
     C = sim._output_map(merged)
-    M, K = merged.M, merged.K
+    M, K = merged.M, merged.K            # K includes the gimbal springs
     Minv = np.linalg.inv(M)
     nx = merged.nx
+    Cd = np.zeros((nx, nx))              # gimbal dampers on the flexible-angle coordinates
+    Cd[merged.theta_index, merged.theta_index] = sim.c_axis
     h = sc.solver.step
     n = int(round(sc.solver.duration / h))
     t_out = h * np.arange(n + 1)
@@ -43,6 +45,7 @@ def direct_linear(sc):
             A = np.zeros((2 * nx + 1, 2 * nx + 1))
             A[:nx, nx:2 * nx] = np.eye(nx)
             A[nx:2 * nx, :nx] = -Minv @ K
+            A[nx:2 * nx, nx:2 * nx] = -Minv @ Cd
             A[nx:2 * nx, -1] = Minv @ (B @ u)
             cache[key] = sla.expm(A * h)
         E = cache[key]
@@ -60,6 +63,22 @@ def test_linear_limit_equals_direct_integration_of_merged_model():
     for name, y in ref.items():
         err = np.max(np.abs(res.column(name) - y)) / np.max(np.abs(y))
         assert err < 1e-5, (name, err)
+
+
+@pytest.mark.parametrize("k,c,tol", [(100.0, 0.0, 5e-4), (0.0, 0.2, 2e-3), (100.0, 0.2, 2e-3)])
+def test_linear_limit_with_gimbal_spring_and_damper(k, c, tol):
+    """Springs/dampers split between RB and FB as the linear model does (simulate.py
+    docstring): the total response follows the exact coupled model. Measured: a 100 N m/rad
+    spring 1.3e-4 at step 5 ms, 2.5e-5 at 1 ms (the held cross term is first order in h); a
+    damper's flexible part enters the modal damping by its diagonal only, an error that grows
+    with c and not with h: 9e-4 at c = 0.2 N m s/rad, 8e-3 at c = 2."""
+    sc = small(extra=["solver.cutoff_hz=1e6", "solver.duration=3.0", f"hinges.shoulder.stiffness=[0,{k},0]",
+                      f"hinges.shoulder.damping=[0,{c},0]"])
+    res = simulate(sc, cache_dir=False)
+    t, ref = direct_linear(sc)
+    for name, y in ref.items():
+        err = np.max(np.abs(res.column(name) - y)) / np.max(np.abs(y))
+        assert err < tol, (name, err)
 
 
 def test_truncation_with_residual_converges_as_cutoff_rises():

@@ -150,6 +150,27 @@ def cmd_gate(args) -> int:
                     log=lambda m: print(m, file=sys.stderr))
 
 
+def cmd_linearize(args) -> int:
+    from .linear import linearize, linearize_json
+    from .scenario import load_scenario
+    from .simulate import Simulator
+
+    sc = load_scenario(args.file, args.overrides, args.variant)
+    sim = Simulator(sc, _cache(args))
+    lm = linearize(sim)
+    out = linearize_json(sim, lm)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{sc.name}: {out['states']} states, {len(lm.inputs)} inputs, {len(lm.outputs)} outputs")
+        flex = sorted({abs(p[1]) / (2 * np.pi) for p in out["poles"] if abs(p[1]) > 1e-9})
+        print("  flexible poles (Hz): " + ", ".join(f"{f:.4g}" for f in flex[:15]))
+        for k, z in list(out["zeros"].items())[:12]:
+            zz = sorted({abs(x[1]) / (2 * np.pi) for x in z if abs(x[1]) > 1e-9})
+            print(f"  zeros {k} (Hz): " + ", ".join(f"{f:.4g}" for f in zz[:8]))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
@@ -184,6 +205,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("linearize", help="state-space model at the initial configuration: poles, zeros, D")
+    _add_common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_linearize)
 
     p = sub.add_parser("gate", help="CI validation gate over the scenario library")
     p.add_argument("--scenario", action="append", default=[], help="only this scenario (repeatable)")

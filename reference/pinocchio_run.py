@@ -68,7 +68,7 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
     U3 = cmds = None
     k0 = 0
     hs = h / substeps
-    has_ctrl = any(c.kind in ("gimbal_pd", "attitude_pd") for c in sc.controllers)
+    has_ctrl = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd" for c in sc.controllers)
     for k in range(N + 1):
         if k < N and (U3 is None or k >= k0 + len(U3)):
             k0 = k

@@ -8,6 +8,9 @@ Profiles (``tau = t - start``, ``T = duration``; zero outside ``[start, start + 
 tau < T/2, -peak after; ``versine_bang_bang`` = +-peak (1 - cos(4 pi tau / T)) / 2, + in the
 first half, - in the second; ``table`` = linear interpolation of (times, values), zero outside.
 
+Spin-up command (``kind = "spin_up"``, the Kane-Ryan-Banerjee 1987 root motion): angle
+``(W/T)[tau^2/2 + (T/2 pi)^2 (cos(2 pi tau/T) - 1)]`` for tau < T, then ``W (tau - T/2)``.
+
 Slew command (controllers ``command = {kind = "slew", angle, start, duration}``): a cycloidal
 rest-to-rest move, ``theta_c = angle (s - sin(2 pi s) / (2 pi))`` with ``s = clip(tau / T, 0, 1)``:
 rate ``angle / T (1 - cos 2 pi s)``, acceleration ``2 pi angle / T^2 sin 2 pi s`` (zero at both
@@ -61,6 +64,15 @@ def command_value(command, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if command.kind == "hold":
         z = np.zeros_like(t)
         return z + command.angle, z, z
+    if command.kind == "spin_up":
+        W, T = command.rate, command.duration
+        tau = np.maximum(t - command.start, 0.0)
+        c = T / (2 * np.pi)
+        inside = tau < T
+        ang = np.where(inside, W / T * (0.5 * tau ** 2 + c * c * (np.cos(tau / c) - 1.0)), W * (tau - 0.5 * T))
+        rate = np.where(inside, W / T * (tau - c * np.sin(tau / c)), W)
+        acc = np.where(inside, W / T * (1.0 - np.cos(tau / c)), 0.0)
+        return ang, rate, acc
     T = command.duration
     s = np.clip((t - command.start) / T, 0.0, 1.0)
     inside = (t >= command.start) & (t < command.start + T)

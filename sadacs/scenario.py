@@ -233,8 +233,14 @@ class Load(_Model):
 
 
 class Command(_Model):
-    kind: Literal["slew", "hold"] = "slew"
+    """Command of a gimbal controller (angle relative to the hinge's initial angle).
+    ``slew``: cycloidal rest-to-rest move by ``angle`` over ``duration`` from ``start``;
+    ``hold``: constant ``angle``; ``spin_up``: the Kane-Ryan-Banerjee spin-up to ``rate`` (rad/s)
+    over ``duration`` T from ``start``: (W/T)[t^2/2 + (T/2 pi)^2 (cos(2 pi t/T) - 1)] for t < T,
+    then W (t - T/2)."""
+    kind: Literal["slew", "hold", "spin_up"] = "slew"
     angle: float = 0.0
+    rate: float = 0.0
     start: float = 0.0
     duration: float = Field(default=1.0, gt=0)
 
@@ -248,6 +254,7 @@ class Controller(_Model):
     kd: float = Field(default=0.0, ge=0)
     command: Command = Command(kind="hold")
     attitude: Quat = [1.0, 0.0, 0.0, 0.0]
+    sampled: bool = True      # gimbal_pd: false = an analog servo (continuous PD, see README)
 
     @model_validator(mode="after")
     def _fields(self):

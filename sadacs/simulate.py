@@ -293,6 +293,20 @@ class Simulator:
             prof = ld.profile
             terms.append((lambda t, p=prof: profile_value(p, t), col))
             bps += profile_breakpoints(prof)
+        for c in sc.controllers:
+            if c.kind == "gimbal_pd" and not c.sampled:
+                # analog servo: -kp (th - th_c) - kd (thd - thd_c); the -kp th - kd thd part is the
+                # hinge's stiffness/damping (system.py), the set-point part an open-loop torque
+                h = s.hinge_index(c.hinge)
+                col = np.zeros(self.n_in)
+                col[s.hinges[h].free_index[c.axis - 1]] = 1.0
+                th0 = s.scenario.hinges[h].angles[c.axis - 1]
+
+                def ff(t, c=c, th0=th0):
+                    ang, rate, _ = command_value(c.command, t)
+                    return c.kp * (th0 + ang) + c.kd * rate
+                terms.append((ff, col))
+                bps += command_breakpoints(c.command)
         ii = [c for c in sc.controllers if c.kind == "inverse_inertia"]
         if ii:
             Mq = rb.mass_matrix(self.packed, self.q0)
@@ -327,7 +341,7 @@ class Simulator:
         base = times[k0:k1, None] + hs * np.arange(nsub)[None, :]
         T3 = np.stack([base, base + 0.5 * hs, np.nextafter(base + hs, -np.inf)], axis=-1)
         U3 = self.u_open(T3.ravel()).reshape(k1 - k0, nsub, 3, self.n_in)
-        cmds = [command_value(c.command, times[k0:k1]) if c.kind == "gimbal_pd" else None
+        cmds = [command_value(c.command, times[k0:k1]) if c.kind == "gimbal_pd" and c.sampled else None
                 for c in self.sc.controllers]
         return U3, cmds
 
@@ -366,7 +380,7 @@ class Simulator:
         y = np.zeros(self.n_out)
         yd = np.zeros(self.n_out)
         passive = any(np.any(hd.stiffness[hd.free] > 0) or np.any(hd.damping[hd.free] > 0) for hd in s.hinges)
-        has_ctrl = any(c.kind in ("gimbal_pd", "attitude_pd") for c in sc.controllers)
+        has_ctrl = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd" for c in sc.controllers)
         u_hold = np.zeros(self.n_in)
         U3 = cmds = None
         k0 = 0
@@ -500,7 +514,7 @@ class Simulator:
         s = self.system
         u = np.zeros(self.n_in)
         for c, cmd in zip(self.sc.controllers, cmds):
-            if c.kind == "gimbal_pd":
+            if c.kind == "gimbal_pd" and c.sampled:
                 h = s.hinge_index(c.hinge)
                 i = s.hinges[h].free_index[c.axis - 1]
                 ref = s.hinges[h].angles[c.axis - 1] + cmd[0][j]

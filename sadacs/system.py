@@ -7,6 +7,7 @@ takes this object and a configuration.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,8 @@ class HingeData:
     port : interface index on the p body; inboard : interface index on the q body.
     p_triad : (3, 3) R_{p <- ptriad}; q_triad : (3, 3) R_{q <- qtriad} (component frames).
     axes : (3,) zero-based Euler axes; free : (3,) bool.
-    angles, rates : (3,) rad, rad/s initial values; stiffness, damping : (3,) per axis.
+    angles, rates : (3,) rad, rad/s initial values; stiffness, damping : (3,) per axis (springs,
+        dampers and the gains of analog servos on that axis).
     free_index : (3,) int, global index of each free axis among all free axes (-1 if locked).
     """
     name: str
@@ -143,6 +145,16 @@ def build_system(sc: Scenario, cache_dir: Path | None | bool = None, keep_shapes
             quat_to_matrix(h.p_triad), quat_to_matrix(h.q_triad), h.sequence, sequence_axes(h.sequence),
             free, np.array(h.angles, float), np.array(h.rates, float), np.array(h.stiffness, float),
             np.array(h.damping, float), fidx)
+    # analog servos (gimbal_pd with sampled = false) act like a spring and a damper about a
+    # moving set point: their gains belong to the hinge's stiffness and damping
+    for c in sc.controllers:
+        if c.kind == "gimbal_pd" and not c.sampled:
+            i = next(k for k, h in enumerate(sc.hinges) if h.name == c.hinge)
+            hd = tmp[i]
+            k, d = hd.stiffness.copy(), hd.damping.copy()
+            k[c.axis - 1] += c.kp
+            d[c.axis - 1] += c.kd
+            tmp[i] = dataclasses.replace(hd, stiffness=k, damping=d)
     hinges = tuple(tmp[i] for i in range(len(sc.hinges)))
     ref_if = tuple(0 if hinge_of[b] < 0 else hinges[hinge_of[b]].inboard for b in range(len(sc.bodies)))
     stats["setup_build_s"] = time.perf_counter() - t0

@@ -18,15 +18,15 @@ Compatibility at hinge h, p port motion ``m_p = [u_p, theta_p]`` (p component fr
 ``C = R_{q<-p} = q_triad T321 p_triad^T`` (eqs 4, 9, 12-15: translations and locked rotations
 shared, free rotations differ by the gimbal freedom expressed in the gimbal basis). This is the
 paper's transformation to gimbal bases followed by the selector [II] of eq 20, written as a
-sparse map ``z_b = L_b x`` per body, so that ``M = sum_b L_b^T M_b L_b`` (likewise K and
-loads ``f_x = sum_b L_b^T f_b``) is index bookkeeping plus 6x6 blocks.
+map ``z_b = L_b x`` per body (:class:`BodyMap`: a slice plus one small dense block), so that
+``M = sum_b L_b^T M_b L_b`` (likewise K and loads ``f_x = sum_b L_b^T f_b``) is index
+bookkeeping plus scatter-adds of blocks, never a product with a dense selector.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from .components import transport
 from .gimbal import Qi_matrix, check_regular, euler_matrix
@@ -39,7 +39,7 @@ class Merged:
 
     angles : (n_hinges, 3) rad, the configuration of the merge.
     M, K : (nx, nx) dense, symmetric. K includes gimbal springs only if asked for.
-    L : per body, csr (n_b, nx): z_b = L[b] @ x.
+    L : per body, a :class:`BodyMap` (n_b, nx): z_b = L[b] @ x.
     theta_index : (n_free,) int, position in x of each free axis' flexible angle (global order).
     rigid_basis : (nx, 6 + n_free): linearised rigid motions (root translations, rotations
         about root-frame axes at the root origin, then a unit rotation of each free axis).
@@ -101,6 +101,88 @@ def layout(system: System):
     return offsets, theta_index, nx
 
 
+class BodyMap:
+    """The map ``z_b = L_b x`` of one body, as index bookkeeping plus one small dense block.
+
+    The independent coordinates ``z_b[indep]`` are the slice ``x[start:start + len(indep)]``;
+    the dependent ones (the inboard-interface block of a flexible body, all 6 of a rigid one)
+    are ``z_b[dep] = V @ x[J]`` with ``V`` (len(dep), len(J)) and ``J`` the few merged
+    coordinates they depend on (the parent's port motion, the hinge's flexible angles).
+    ``L @ x``, ``L.T @ f`` and ``L.toarray()`` behave as for the (n_b, nx) matrix.
+    """
+    __slots__ = ("n", "nx", "indep", "start", "dep", "J", "V")
+
+    def __init__(self, n, nx, indep, start, dep, J, V):
+        self.n, self.nx, self.indep, self.start = n, nx, indep, start
+        self.dep, self.J, self.V = dep, J, V
+
+    @property
+    def shape(self):
+        return (self.n, self.nx)
+
+    def __matmul__(self, x):
+        x = np.asarray(x)
+        z = np.zeros((self.n,) + x.shape[1:])
+        z[self.indep] = x[self.start:self.start + len(self.indep)]
+        if len(self.dep):
+            z[self.dep] = self.V @ x[self.J]
+        return z
+
+    def rmatvec(self, f):
+        """``L^T f`` for f (n,) or (n, k)."""
+        f = np.asarray(f)
+        out = np.zeros((self.nx,) + f.shape[1:])
+        out[self.start:self.start + len(self.indep)] = f[self.indep]
+        if len(self.dep):
+            out[self.J] += self.V.T @ f[self.dep]
+        return out
+
+    @property
+    def T(self):
+        return _Transposed(self)
+
+    def toarray(self) -> np.ndarray:
+        return self @ np.eye(self.nx)
+
+    def congruence(self, A: np.ndarray, out: np.ndarray) -> None:
+        """``out += L^T A L`` for a symmetric (n, n) body matrix A (scatter-add of blocks)."""
+        I, D, J = self.indep, self.dep, self.J
+        s = slice(self.start, self.start + len(I))
+        out[s, s] += A[np.ix_(I, I)]
+        if len(D):
+            B = A[np.ix_(I, D)] @ self.V
+            out[s, J] += B
+            out[J, s] += B.T
+            out[np.ix_(J, J)] += self.V.T @ A[np.ix_(D, D)] @ self.V
+
+
+class _Transposed:
+    __slots__ = ("m",)
+
+    def __init__(self, m):
+        self.m = m
+
+    def __matmul__(self, f):
+        return self.m.rmatvec(f)
+
+
+def _port_motion(pmap: BodyMap, imap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J, W): the p body's port-interface motion ``imap @ z_p = W @ x[J]``."""
+    rows = np.flatnonzero(np.any(imap != 0, axis=0))        # body coordinates the port uses
+    pos = np.full(pmap.n, -1)
+    pos[pmap.indep] = np.arange(len(pmap.indep))
+    if np.all(pos[rows] >= 0):                              # flexible p: the port block is independent
+        return pmap.start + pos[rows], imap[:, rows]
+    # rigid p (or a port on dependent coordinates): through the parent's dependence
+    Jd = pmap.J
+    W = imap[:, pmap.dep] @ pmap.V
+    ind = rows[pos[rows] >= 0]
+    if len(ind):
+        Jd = np.concatenate([Jd, pmap.start + pos[ind]])
+        W = np.hstack([W, imap[:, ind]])
+    return Jd, W
+
+
 def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
           check: bool = True) -> Merged:
     """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles)."""
@@ -108,45 +190,40 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
     offsets, theta_index, nx = layout(system)
     L = [None] * system.n_bodies
     C_qp = [None] * len(system.hinges)
+    none = np.zeros(0, dtype=int)
     for b in system.order:
         comp = system.comps[b]
         start, indep, dep = offsets[b]
         h = system.hinge_of[b]
-        sel = sp.csr_matrix((np.ones(len(indep)), (indep, start + np.arange(len(indep)))),
-                            shape=(comp.n, nx))
         if h < 0:
-            L[b] = sel
+            L[b] = BodyMap(comp.n, nx, indep, start, none, none, np.zeros((0, 0)))
             continue
         hd = system.hinges[h]
         if check:
             check_regular(hd.name, hd.sequence, angles[h], hd.free)
         C = hinge_rotation(system, h, angles[h])
         C_qp[h] = C
-        pcomp = system.comps[hd.p_body]
-        W = sp.csr_matrix(pcomp.interface_maps[hd.port]) @ L[hd.p_body]      # p port motion (6, nx)
-        V = sp.csr_matrix(_block6(C)) @ W                                     # in the q frame
+        J, W = _port_motion(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
+        V = _block6(C) @ W                                    # p port motion in the q frame
         free = np.flatnonzero(hd.free)
         if len(free):
             G = np.zeros((6, len(free)))
             G[3:] = hd.q_triad @ Qi_matrix(hd.axes, angles[h])[:, free]
-            cols = theta_index[hd.free_index[free]]
-            V = V + sp.csr_matrix((G.ravel(), (np.repeat(np.arange(6), len(free)), np.tile(cols, 6))),
-                                  shape=(6, nx))
+            J = np.concatenate([J, theta_index[hd.free_index[free]]])
+            V = np.hstack([V, G])
         if comp.rigid:
             # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
-            V = sp.csr_matrix(transport(-comp.interface_points[hd.inboard])) @ V
-        Dep = sp.csr_matrix((np.ones(6), (dep, np.arange(6))), shape=(comp.n, 6))
-        L[b] = (sel + Dep @ V).tocsr()
+            V = transport(-comp.interface_points[hd.inboard]) @ V
+        L[b] = BodyMap(comp.n, nx, indep, start, dep, J, V)
 
     M = np.zeros((nx, nx))
     K = np.zeros((nx, nx))
     for b in range(system.n_bodies):
-        Lb = L[b]
-        M += Lb.T @ (system.comps[b].M @ Lb)
+        L[b].congruence(system.comps[b].M, M)
         if not system.comps[b].rigid:
-            K += Lb.T @ (system.comps[b].K @ Lb)
-    M = np.asarray(0.5 * (M + M.T))
-    K = np.asarray(0.5 * (K + K.T))
+            L[b].congruence(system.comps[b].K, K)
+    M = 0.5 * (M + M.T)
+    K = 0.5 * (K + K.T)
     if springs:
         for hd in system.hinges:
             for a in np.flatnonzero(hd.free):

@@ -531,52 +531,58 @@ class Simulator:
         return u
 
     # -- channel recovery --------------------------------------------------------------------------
-    def _record(self, row, q, v, y, yd) -> None:
+    def _record_plan(self):
+        """Per channel: (kind, first column, indices) resolved once, so the per-sample recovery
+        does no name lookups."""
         s = self.system
-        kin = None
-        col = 0
+        plan, col = [], 0
         for ch in self.channels:
             p = ch.split(".")
             if p[0] == "hinge":
-                h = s.hinge_index(p[1])
-                hd = s.hinges[h]
-                kind = p[2][:-1]
+                hd = s.hinges[s.hinge_index(p[1])]
                 a = int(p[2][-1]) - 1
-                i = hd.free_index[a]
-                if kind == "rate":
-                    row[col] = (v[6 + i] + yd[i]) if i >= 0 else 0.0
-                elif kind == "rigid":
-                    row[col] = q[7 + i] if i >= 0 else hd.angles[a]
-                else:
-                    row[col] = (q[7 + i] + y[i]) if i >= 0 else hd.angles[a]
+                plan.append(("h" + p[2][:-1], col, int(hd.free_index[a]), float(hd.angles[a])))
                 col += 1
                 continue
-            if kin is None:
-                kin = rb.forward_kinematics(self.packed, q, v)
+            kb = self.pos[s.body_index(p[1])]
             if p[0] == "body":
-                kb = self.pos[s.body_index(p[1])]
-                if p[2] == "attitude":
-                    row[col:col + 4] = matrix_to_quat(kin.R[kb])
-                    col += 4
-                else:
-                    row[col:col + 3] = kin.twist[kb, 3:]
-                    col += 3
+                plan.append((p[2], col, kb, None))
+                col += 4 if p[2] == "attitude" else 3
                 continue
             b = s.body_index(p[1])
-            kb = self.pos[b]
             c = s.comps[b]
             key = (p[1], p[2])
             if p[3] == "disp":
-                r0 = self.disp_rows[key]
-                row[col:col + 3] = 0.0 if c.rigid else y[r0:r0 + 3]
+                plan.append(("disp", col, None if c.rigid else self.disp_rows[key], None))
             else:
-                r0 = self.sensor_rows[key]
-                m = y[r0:r0 + 6]
-                if p[3] == "pos":
-                    row[col:col + 3] = kin.r[kb] + kin.R[kb] @ (c.sensor_points[c.sensor_index(p[2])] + m[:3])
-                else:
-                    row[col:col + 3] = log_so3(kin.R[kb] @ exp_so3(m[3:]))
+                plan.append((p[3], col, kb, (self.sensor_rows[key], c.sensor_points[c.sensor_index(p[2])])))
             col += 3
+        self._plan = plan
+        self._needs_kin = any(k[0] in ("attitude", "rate", "pos", "rot") for k in plan)
+
+    def _record(self, row, q, v, y, yd) -> None:
+        if getattr(self, "_plan", None) is None:
+            self._record_plan()
+        kin = rb.forward_kinematics(self.packed, q, v) if self._needs_kin else None
+        for kind, col, idx, extra in self._plan:
+            if kind == "hangle":
+                row[col] = q[7 + idx] + y[idx] if idx >= 0 else extra
+            elif kind == "hrigid":
+                row[col] = q[7 + idx] if idx >= 0 else extra
+            elif kind == "hrate":
+                row[col] = v[6 + idx] + yd[idx] if idx >= 0 else 0.0
+            elif kind == "attitude":
+                row[col:col + 4] = matrix_to_quat(kin.R[idx])
+            elif kind == "rate":
+                row[col:col + 3] = kin.twist[idx, 3:]
+            elif kind == "disp":
+                row[col:col + 3] = 0.0 if idx is None else y[idx:idx + 3]
+            elif kind == "pos":
+                r0, pt = extra
+                row[col:col + 3] = kin.r[idx] + kin.R[idx] @ (pt + y[r0:r0 + 3])
+            else:   # rot
+                r0 = extra[0]
+                row[col:col + 3] = log_so3(kin.R[idx] @ exp_so3(y[r0 + 3:r0 + 6]))
 
 
 def _progress(n, progress):

@@ -92,7 +92,7 @@ def accuracy(rows: list[dict]) -> float:
 
 def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: int = 3,
                      matched: bool = True, cache_dir=None, progress=print) -> dict:
-    from reference.exudyn_model import run_reference   # the high-fidelity side
+    from reference.exudyn_run import run_reference   # the high-fidelity side
 
     sc = load_scenario(path, overrides, variant)
     out_dir = Path(out_dir or Path("reports") / sc.name)

@@ -41,7 +41,7 @@ def load_thresholds(path: Path = THRESHOLDS) -> dict:
 def evaluate(name: str, spec: dict, defaults: dict, overrides=(), reference_fn=None) -> dict:
     """Run one scenario; return its metrics per column and its counters."""
     if reference_fn is None:
-        from reference.exudyn_model import run_reference as reference_fn
+        from reference.exudyn_run import run_reference as reference_fn
     path = ROOT / "scenarios" / f"{spec.get('file', name)}.toml"
     sc = load_scenario(path, list(overrides), spec.get("variant", defaults.get("variant", "ci")))
     fast = run_fast(sc, repeats=1)

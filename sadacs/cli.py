@@ -123,7 +123,7 @@ def cmd_reference(args) -> int:
         print(f"{sc.name}: Pinocchio rigid run, {res.counters['steps']} steps, "
               f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
         return 0
-    from reference.exudyn_model import run_reference
+    from reference.exudyn_run import run_reference
     ref = run_reference(sc, step=args.step, progress=not args.quiet)
     write_table(ref.result.to_frame(), out)
     print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {ref.wall_s:.3f} s -> {out}", file=sys.stderr)

@@ -54,10 +54,33 @@ Forward dynamics uses the articulated-body algorithm (ABA, O(n)) rather than CRB
 links with coordinate axes) ABA needs fewer operations, touches no n x n matrix and has no
 dense factorisation apart from the 6 x 6 root block, which is what makes the per-state batched
 cost small.  CRBA is provided separately (:func:`mass_matrix`) for linearisation and checks.
+No gimbal-lock check is made in the kernels (a singular gimbal gives inf/nan accelerations);
+:func:`check_regular` applies :func:`gimbal.check_regular` to every joint.
+
+:func:`forward_dynamics_batch` runs a second implementation of the same ABA, laid out as
+structure-of-arrays over blocks of 32 states so that LLVM vectorises it across states (with a
+polynomial sincos, since libm calls do not vectorise); it matches :func:`forward_dynamics` to
+round-off (tested) and spreads blocks over a few threads (GIL released).
+
+Integrator
+----------
+:func:`step_rk4` is one Runge-Kutta-Munthe-Kaas step with the classical RK4 tableau.  Position,
+Euler angles and velocities are ordinary RK4.  The attitude is written ``R = R0 exp(phi)`` with
+``phi' = dexpinv_so3(phi, omega)``, ``phi(0) = 0``, and ``phi`` is integrated by the same tableau
+(stage attitudes ``R0 exp(phi_i)``), so the attitude is 4th order and stays exactly on SO(3).
+The closed forms are those of :func:`rotations.exp_so3` / :func:`rotations.dexpinv_so3`,
+re-coded allocation-free for numba (tested equal).  Loads are sampled at t, t+h/2, t+h; springs
+and dampers are evaluated from every stage state.  Measured (tests/test_rigid.py, 3-gimbal
+spacecraft, 100 s): momentum drift 1.5e-11 relative at h = 2.5e-3 with internal torques,
+energy drift 1.2e-11 relative at h = 1e-3 with springs only; fitted order 4.0 (attitude and
+angles).
 """
 from __future__ import annotations
 
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -159,7 +182,7 @@ class PackedTree:
     """
 
     __slots__ = ("tree", "nb", "nl", "nf", "nq", "nv", "I", "F", "work", "zero_fext",
-                 "zero_fext3", "zero_taus", "scratch", "dof_joint", "dof_axis", "joint_axes", "q_shape", "v_shape")
+                 "zero_fext3", "zero_taus", "scratch", "dof_joint", "dof_axis", "joint_axes")
 
     def __repr__(self):
         return f"PackedTree(nb={self.nb}, nf={self.nf}, nq={self.nq}, nv={self.nv})"
@@ -266,14 +289,11 @@ def compile_tree(tree: RigidTree) -> PackedTree:
     pt.tree = tree
     pt.nb, pt.nl, pt.nf = nb, nl, nl - 1
     pt.nq, pt.nv = 7 + pt.nf, 6 + pt.nf
-    pt.q_shape, pt.v_shape = (pt.nq,), (pt.nv,)
     pt.I, pt.F = Itab, Ftab
     pt.work = np.zeros((nl, _NW))
     pt.zero_fext = np.zeros((nb, 6))
     pt.zero_fext3 = np.zeros((3, nb, 6))
     pt.zero_taus = np.zeros((3, pt.nv))
-    for z in (pt.zero_fext, pt.zero_fext3, pt.zero_taus):
-        z.flags.writeable = False
     pt.scratch = np.zeros((16, max(pt.nv, 12)))
     pt.dof_joint = np.array(dof_joint, dtype=np.int64)
     pt.dof_axis = np.array(dof_axis, dtype=np.int64)
@@ -1014,6 +1034,7 @@ _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = (
 _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = (
     (-1) ** k / math.factorial(2 * k) for k in range(1, 10))
 _BL = 32  # states per SIMD block
+_MIN_BLOCKS_PER_THREAD = 4
 
 
 @nb.njit(**_JIT)
@@ -1377,43 +1398,58 @@ def _aba_block(I, F, TH, VB, TAUB, FXB, has_fext, WB, CS, SN, OUTB):
                 Wi[_A + k, s] = Wl[_A + k, s] + Wi[_C + k, s] + Wi[_S + k, s] * qdd
 
 
-@nb.njit(parallel=True, **_JIT)
-def _aba_batch_simd(I, F, Q, V, TAU, FEXT, has_fext, OUT, nchunks):
-    """Forward dynamics of B states: blocks of _BL states (SoA, SIMD), chunks of blocks over threads."""
+@nb.njit(nogil=True, **_JIT)
+def _aba_batch_blocks(I, F, Q, V, TAU, FEXT, has_fext, OUT, blk_lo, blk_hi):
+    """Forward dynamics of the states in blocks [blk_lo, blk_hi) of _BL states each (SoA, SIMD).
+    Releases the GIL, so that several threads can run disjoint block ranges."""
     B = Q.shape[0]
     nv = V.shape[1]
     nl = nv - 5
     nf = nl - 1
     nbod = FEXT.shape[1]
     BL = _BL
-    nblk = (B + BL - 1) // BL
-    for ch in nb.prange(nchunks):
-        WB = np.zeros((nl, _NW, BL))
-        TH = np.zeros((max(nf, 1), BL))
-        CS = np.zeros((max(nf, 1), BL))
-        SN = np.zeros((max(nf, 1), BL))
-        VB = np.zeros((nv, BL))
-        TB = np.zeros((nv, BL))
-        FB = np.zeros((nbod, 6, BL))
-        OB = np.zeros((nv, BL))
-        for blk in range(ch * nblk // nchunks, (ch + 1) * nblk // nchunks):
-            b0 = blk * BL
-            n = min(BL, B - b0)
-            for s in range(BL):
-                src = b0 + (s if s < n else 0)  # pad a partial block with its first state
-                for k in range(nf):
-                    TH[k, s] = Q[src, 7 + k]
-                for k in range(nv):
-                    VB[k, s] = V[src, k]
-                    TB[k, s] = TAU[src, k]
-                if has_fext:
-                    for b in range(nbod):
-                        for k in range(6):
-                            FB[b, k, s] = FEXT[src, b, k]
-            _aba_block(I, F, TH, VB, TB, FB, has_fext, WB, CS, SN, OB)
-            for s in range(n):
-                for k in range(nv):
-                    OUT[b0 + s, k] = OB[k, s]
+    WB = np.zeros((nl, _NW, BL))
+    TH = np.zeros((max(nf, 1), BL))
+    CS = np.zeros((max(nf, 1), BL))
+    SN = np.zeros((max(nf, 1), BL))
+    VB = np.zeros((nv, BL))
+    TB = np.zeros((nv, BL))
+    FB = np.zeros((nbod, 6, BL))
+    OB = np.zeros((nv, BL))
+    for blk in range(blk_lo, blk_hi):
+        b0 = blk * BL
+        n = min(BL, B - b0)
+        for s in range(BL):
+            src = b0 + (s if s < n else 0)  # pad a partial block with its first state
+            for k in range(nf):
+                TH[k, s] = Q[src, 7 + k]
+            for k in range(nv):
+                VB[k, s] = V[src, k]
+                TB[k, s] = TAU[src, k]
+            if has_fext:
+                for b in range(nbod):
+                    for k in range(6):
+                        FB[b, k, s] = FEXT[src, b, k]
+        _aba_block(I, F, TH, VB, TB, FB, has_fext, WB, CS, SN, OB)
+        for s in range(n):
+            for k in range(nv):
+                OUT[b0 + s, k] = OB[k, s]
+
+
+_POOL = None
+_POOL_LOCK = threading.Lock()
+
+
+def _thread_pool(n):
+    """A lazily created pool of worker threads (idle workers block; they do not spin)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < n:
+            old = _POOL
+            _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="sadacs-rigid")
+            if old is not None:
+                old.shutdown(wait=False)
+        return _POOL
 
 
 # --------------------------------------------------------------------------------------------
@@ -1533,11 +1569,14 @@ def forward_dynamics_batch(tree, Q, V, TAU, F_EXT=None, n_threads=None) -> np.nd
     """Forward dynamics of B independent states: Q (B, nq), V (B, nv), TAU (B, nv) [, F_EXT
     (B, nb, 6)] -> (B, nv).
 
-    One compiled call: the states are processed in blocks of ``_BL`` (32) in structure-of-arrays
-    layout so that the ABA vectorises across states (SIMD, including a polynomial sincos, since
-    libm calls do not vectorise), and the blocks are shared among ``n_threads`` threads (numba
-    prange; default: numba's thread count). Same results as :func:`forward_dynamics` to
-    round-off."""
+    The states are processed in blocks of ``_BL`` (32) in structure-of-arrays layout so that the
+    ABA vectorises across states (SIMD, including a polynomial sincos, since libm calls do not
+    vectorise).  The compiled block loop releases the GIL; the blocks are split among
+    ``n_threads`` threads (default ``os.cpu_count()``, at most one per 4 blocks): this thread
+    plus a small pool of worker threads.  A thread pool is used rather than numba ``prange``
+    because the OpenMP layer's spin-waiting workers slow down everything else in the process
+    (e.g. the single-threaded integrator) on a loaded machine; idle pool threads just block.
+    Same results as :func:`forward_dynamics` to round-off."""
     pt = compile_tree(tree)
     Q, V, TAU = _f64(Q), _f64(V), _f64(TAU)
     B = Q.shape[0]
@@ -1550,11 +1589,18 @@ def forward_dynamics_batch(tree, Q, V, TAU, F_EXT=None, n_threads=None) -> np.nd
         if FX.shape != (B, pt.nb, 6):
             raise ValueError(f"F_EXT must be (B, {pt.nb}, 6)")
     out = np.empty((B, pt.nv))
-    if B == 0:
+    nblk = (B + _BL - 1) // _BL
+    nt = (os.cpu_count() or 1) if n_threads is None else int(n_threads)
+    nt = max(1, min(nt, nblk // _MIN_BLOCKS_PER_THREAD))
+    if nt == 1:
+        _aba_batch_blocks(pt.I, pt.F, Q, V, TAU, FX, has, out, 0, nblk)
         return out
-    nt = nb.get_num_threads() if n_threads is None else int(n_threads)
-    nchunks = max(1, min((B + _BL - 1) // _BL, nt))
-    _aba_batch_simd(pt.I, pt.F, Q, V, TAU, FX, has, out, nchunks)
+    bounds = [(c * nblk // nt, (c + 1) * nblk // nt) for c in range(nt)]
+    pool = _thread_pool(nt - 1)
+    futs = [pool.submit(_aba_batch_blocks, pt.I, pt.F, Q, V, TAU, FX, has, out, lo, hi) for lo, hi in bounds[1:]]
+    _aba_batch_blocks(pt.I, pt.F, Q, V, TAU, FX, has, out, *bounds[0])  # this thread takes chunk 0
+    for f in futs:
+        f.result()
     return out
 
 
@@ -1656,10 +1702,13 @@ def integrate(tree, q0, v0, h, n_steps, tau_fn=None):
             r = tau_fn(tk)
             if isinstance(r, tuple):
                 taus[k] = r[0]
-                if r[1] is not None:
+                if r[1] is None:
+                    fx[k] = 0.0
+                else:
                     fx[k] = r[1]
                     has = True
             else:
                 taus[k] = r
+                fx[k] = 0.0
         _step_core(pt.I, pt.F, Q[s], V[s], h, taus, fx, has, pt.work, pt.scratch, Q[s + 1], V[s + 1])
     return t, Q, V

@@ -2,6 +2,8 @@
 mathematics it must satisfy (identities, conservation laws, order of accuracy)."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -13,7 +15,9 @@ pin = pytest.importorskip("pinocchio")
 from reference import pinocchio_model as pm  # noqa: E402
 
 REL = 1e-9
-HSET = settings(max_examples=int(__import__("os").environ.get("RIGID_EXAMPLES", 40)), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+# 40 examples per property keeps the file fast; RIGID_EXAMPLES=1000 was run clean too.
+HSET = settings(max_examples=int(os.environ.get("RIGID_EXAMPLES", 40)), deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow])
 
 
 def rel_err(a, b, floor=1e-3):
@@ -228,24 +232,28 @@ def test_identities(prob):
     tree, q, v, tau, fext, _ = prob
     pt = rigid.compile_tree(tree)
     a = rigid.forward_dynamics(tree, q, v, tau, fext)
-    assert rel_err(rigid.rnea(tree, q, v, a, fext), tau) < REL
     M = rigid.mass_matrix(tree, q)
+    h = rigid.nonlinear_effects(tree, q, v, fext)
+    # backward-error scale of  M a + h = tau  (a can be large near the allowed gimbal margin)
+    scale = np.linalg.norm(M, 2) * np.linalg.norm(a) + np.linalg.norm(h) + np.linalg.norm(tau)
+    assert np.linalg.norm(rigid.rnea(tree, q, v, a, fext) - tau) < 1e-12 * scale
     z = np.zeros(pt.nv)
     h0 = rigid.rnea(tree, q, z, z)
     cols = np.array([rigid.rnea(tree, q, z, e) - h0 for e in np.eye(pt.nv)]).T
     assert rel_err(M, cols) < 1e-12
     assert np.array_equal(M, M.T)
     assert np.linalg.eigvalsh(M)[0] > 0
-    # M a + h = tau  (CRBA and ABA consistent)
-    assert rel_err(M @ a + rigid.nonlinear_effects(tree, q, v, fext), tau) < REL
-    # batch == single
+    # CRBA and ABA consistent
+    assert np.linalg.norm(M @ a + h - tau) < 1e-12 * scale
+    # batch (SIMD kernel) == single call, to round-off
     Q, V, T = np.tile(q, (5, 1)), np.tile(v, (5, 1)), np.tile(tau, (5, 1))
     T[1:] += np.arange(1, 5)[:, None]
-    A = rigid.forward_dynamics_batch(tree, Q, V, T)
-    for s in range(5):
-        assert rel_err(A[s], rigid.forward_dynamics(tree, Q[s], V[s], T[s])) < 1e-13
-    A = rigid.forward_dynamics_batch(tree, Q, V, T, np.tile(fext, (5, 1, 1)))
-    assert rel_err(A[0], a) < 1e-13
+    F = np.tile(fext, (5, 1, 1))
+    for A, fx in ((rigid.forward_dynamics_batch(tree, Q, V, T), None), (rigid.forward_dynamics_batch(tree, Q, V, T, F), fext)):
+        for s in range(5):
+            a_s = rigid.forward_dynamics(tree, Q[s], V[s], T[s], fx)
+            assert np.linalg.norm(A[s] - a_s) <= 1e-12 * (np.linalg.norm(a_s) + 1.0) * np.linalg.cond(M)
+            assert rel_err(A[s], a_s) < REL
     # kinetic energy = 0.5 v' M v
     ke = rigid.energy(tree, q, v) - rigid.energy(tree, q, np.zeros(pt.nv))
     assert abs(ke - 0.5 * v @ M @ v) <= 1e-11 * ke
@@ -274,6 +282,29 @@ def test_so3_helpers_match_rotations():
             assert np.allclose(out, rotations.dexpinv_so3(phi, w), rtol=0, atol=1e-14)
 
 
+def test_vectorised_sincos():
+    x = np.concatenate([np.random.default_rng(2).uniform(-200, 200, 5000), [0.0, 1e-300, np.pi / 4, np.pi / 2, np.pi,
+                        -np.pi / 2, 1e4 + 0.3, 3e5, -2e7]])
+    c, s = np.empty_like(x), np.empty_like(x)
+    rigid._sincos_block(x, c, s)
+    assert np.abs(c - np.cos(x)).max() < 4e-16 and np.abs(s - np.sin(x)).max() < 4e-16
+
+
+@pytest.mark.parametrize("n_threads", [1, 2])
+def test_batch_many_states(n_threads):
+    tree = sequence_tree("213")
+    rng = np.random.default_rng(11)
+    states = [random_state(tree, rng) for _ in range(77)]  # not a multiple of the SIMD block
+    Q, V, T = (np.array([st_[k] for st_ in states]) for k in (0, 1, 2))
+    FX = np.array([st_[3] for st_ in states])
+    A = rigid.forward_dynamics_batch(tree, Q, V, T, n_threads=n_threads)
+    AX = rigid.forward_dynamics_batch(tree, Q, V, T, FX, n_threads=n_threads)
+    for s in range(len(states)):
+        assert rel_err(A[s], rigid.forward_dynamics(tree, Q[s], V[s], T[s])) < REL
+        assert rel_err(AX[s], rigid.forward_dynamics(tree, Q[s], V[s], T[s], FX[s])) < REL
+    assert rigid.forward_dynamics_batch(tree, Q[:0], V[:0], T[:0]).shape == (0, V.shape[1])
+
+
 def test_bad_trees_are_refused():
     b = rigid.RigidBody("b", 1.0, np.zeros(3), np.eye(3))
     with pytest.raises(ValueError, match="topological"):
@@ -285,6 +316,10 @@ def test_bad_trees_are_refused():
     tree = rigid.RigidTree((b, b), (rigid.make_gimbal("g", 0, 1, "123"),))
     with pytest.raises(ValueError, match="gimbal lock"):
         rigid.check_regular(tree, np.array([0, 0, 0, 1, 0, 0, 0, 0.1, np.pi / 2, 0.2]))
+    with pytest.raises(ValueError, match="wrong"):
+        rigid.forward_dynamics(tree, np.zeros(9), np.zeros(9), np.zeros(9))
+    with pytest.raises(ValueError, match="wrong"):
+        rigid.step_rk4(tree, np.zeros(10), np.zeros(8), 0.1)
 
 
 # ------------------------------------------------------------------------------------------
@@ -328,7 +363,7 @@ def gimbal_torques(pt):
 
 
 def test_momentum_conserved_with_internal_torques():
-    # 100 s at h = 2.5e-3 (4e4 steps), dampers and springs on, sinusoidal internal gimbal torques.
+    # momentum: relative to |p0|, |L0| (nonzero initial velocities); 100 s at h = 2.5e-3 (4e4 steps), dampers and springs on, sinusoidal internal gimbal torques.
     # Measured max relative drift: |dp|/|p| = 1.5e-11, |dL|/|L| = 9e-12 (2.4e-10 / 1.4e-10 at
     # h = 5e-3, 3.6e-13 / 1.7e-13 at h = 1e-3: the h^4 law of the integrator).
     tree = spacecraft(stiff=2.0, damp=0.5)
@@ -412,3 +447,18 @@ def test_step_rk4_matches_integrate():
         t = s * h
         q, v = rigid.step_rk4(tree, q, v, h, np.array([fn(t), fn(t + h / 2), fn(t + h)]))
     assert np.array_equal(q, Q[-1]) and np.array_equal(v, V[-1])
+
+
+def test_external_force_through_integrator():
+    # a body at rest pushed through its centre of mass by a constant body-frame force: no rotation,
+    # linear momentum grows as R F t (RK4 is exact here)
+    com = np.array([0.1, -0.2, 0.05])
+    tree = rigid.RigidTree((rigid.RigidBody("b", 4.0, com, np.diag([1.0, 2.0, 3.0])),), ())
+    R0 = rotations.exp_so3([0.3, 0.1, -0.2])
+    q0 = np.concatenate([[1.0, 2.0, 3.0], rotations.matrix_to_quat(R0)])
+    F = np.array([0.5, -1.0, 2.0])
+    fext = np.concatenate([F, np.cross(com, F)])[None]  # force at the com, torque about the origin
+    t, Q, V = rigid.integrate(tree, q0, np.zeros(6), 0.01, 100, tau_fn=lambda t: (np.zeros(6), fext))
+    p, _ = rigid.momentum(tree, Q[-1], V[-1])
+    assert np.allclose(p, R0 @ F * t[-1], rtol=0, atol=1e-12)
+    assert np.allclose(V[-1, 3:], 0.0, atol=1e-14)

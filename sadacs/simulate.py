@@ -251,6 +251,8 @@ class Simulator:
     def _flexible_at(self, angles) -> FlexibleModel:
         """FB at a configuration: merge + eigensolution + residual, cached by rounded angles."""
         thr = np.radians(self.opts.update_threshold_deg)
+        if not np.all(np.isfinite(angles)):
+            raise RuntimeError(f"{self.sc.name}: non-finite gimbal angles at a mode update (the run diverged)")
         key = tuple(np.round(np.asarray(angles).ravel() / (thr / 20)).astype(int).tolist())
         hit = self.mode_cache.get(key)
         if hit is not None:

@@ -36,10 +36,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from . import rigid as rb
 from .components import transport
+from .fastrot import quat_of, rotvec_of_composition
 from .flexible import FlexibleModel, build_flexible, map_state, step_modal
 from .loads import command_breakpoints, command_value, profile_breakpoints, profile_value
 from .merge import merge
@@ -260,7 +260,7 @@ class Simulator:
             return hit
         # merged models are small dense problems: one BLAS thread is faster than several
         # (and much faster on a loaded machine)
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _blas_controller().limit(limits=1, user_api="blas"):
             merged = merge(self.system, angles, springs=True)
             self.counters["merges"] += 1
             cut = self.opts.cutoff_hz
@@ -574,7 +574,7 @@ class Simulator:
             elif kind == "hrate":
                 row[col] = v[6 + idx] + yd[idx] if idx >= 0 else 0.0
             elif kind == "attitude":
-                row[col:col + 4] = matrix_to_quat(kin.R[idx])
+                quat_of(kin.R[idx], row[col:col + 4])
             elif kind == "rate":
                 row[col:col + 3] = kin.twist[idx, 3:]
             elif kind == "disp":
@@ -582,9 +582,21 @@ class Simulator:
             elif kind == "pos":
                 r0, pt = extra
                 row[col:col + 3] = kin.r[idx] + kin.R[idx] @ (pt + y[r0:r0 + 3])
-            else:   # rot
+            else:   # rot: log(R exp(phi))
                 r0 = extra[0]
-                row[col:col + 3] = log_so3(kin.R[idx] @ exp_so3(y[r0 + 3:r0 + 6]))
+                rotvec_of_composition(kin.R[idx], y[r0 + 3:r0 + 6], row[col:col + 3])
+
+
+_BLAS = None
+
+
+def _blas_controller():
+    """One threadpoolctl controller per process (creating one scans the loaded libraries)."""
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+        _BLAS = ThreadpoolController()
+    return _BLAS
 
 
 def _progress(n, progress):

@@ -48,3 +48,18 @@ def test_gimbal_lock_detected_at_the_singular_middle_angle(seq):
     check_regular("h1", seq, [0.1, bad + 0.3, 0.2], [True, True, True])
     d = abs(np.linalg.det(Pi_matrix(ax, [0.1, bad + 0.3, 0.2])))
     assert d == pytest.approx(abs(np.sin(0.3)) if ax[0] == ax[2] else abs(np.sin(0.3)), rel=1e-12)
+
+
+def test_compiled_rotation_kernels_match_numpy():
+    from sadacs.fastrot import quat_of, rotvec_of_composition
+    from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        R = exp_so3(rng.normal(size=3) * rng.uniform(0, 3))
+        phi = rng.normal(size=3) * 10.0 ** rng.uniform(-14, -1)
+        q = np.empty(4)
+        quat_of(R, q)
+        np.testing.assert_allclose(q, matrix_to_quat(R), atol=1e-14)
+        out = np.empty(3)
+        rotvec_of_composition(R, phi, out)
+        np.testing.assert_allclose(out, log_so3(R @ exp_so3(phi)), atol=1e-12)

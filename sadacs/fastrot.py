@@ -12,7 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
-_JIT = dict(nopython=True, cache=True, fastmath=False)
+_JIT = dict(cache=True)
 
 
 @nb.njit(**_JIT)

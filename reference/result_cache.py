@@ -1,0 +1,82 @@
+"""On-disk cache of reference runs, so that comparisons do not rerun an unchanged reference.
+
+Key: sha256 of the scenario's ``model_dump_json()``, the step setting (a number, or ``"auto"``)
+and a code version string (the runner's version, Exudyn's version and the reduction code's).
+Anything that changes the scene, the loads, the controllers, the outputs, the sample period, the
+duration or the reference tolerance changes the JSON, hence the key.
+
+Entries are ``.npz`` files (``allow_pickle=False``) under ``<root>/reference/`` with root
+``$SADACS_CACHE_DIR`` (default ``~/.cache/sadacs``) or the ``cache_dir`` given: ``t`` (n,),
+``data`` (n, ncols), ``columns`` (unicode array), ``step`` (s), ``meta`` (JSON: counters, wall
+time of the original run). Written to a temporary file and renamed, so an interrupted run never
+leaves a half-written entry; a corrupt entry is deleted and recomputed, never trusted.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def cache_root(cache_dir=None) -> Path | None:
+    """Directory of the reference result cache, or None when caching is disabled
+    (``cache_dir=False``). ``cache_dir=None``: ``$SADACS_CACHE_DIR/reference`` (default
+    ``~/.cache/sadacs/reference``); a path: ``<path>/reference``."""
+    if cache_dir is False:
+        return None
+    if cache_dir is None:
+        base = Path(os.environ.get("SADACS_CACHE_DIR", Path.home() / ".cache" / "sadacs"))
+    else:
+        base = Path(cache_dir)
+    return base / "reference"
+
+
+def result_key(scenario, step, version: str) -> str:
+    """sha256 hex digest of (scenario JSON, step setting, code version)."""
+    h = hashlib.sha256()
+    h.update(scenario.model_dump_json().encode())
+    h.update(b"\0step=")
+    h.update(("auto" if step == "auto" else repr(float(step))).encode())
+    h.update(b"\0version=")
+    h.update(version.encode())
+    return h.hexdigest()
+
+
+def entry_path(root: Path, key: str, name: str = "") -> Path:
+    tag = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:40]
+    return root / (f"{tag}-{key[:40]}.npz" if tag else f"{key[:40]}.npz")
+
+
+def save_entry(path: Path, t: np.ndarray, columns: list[str], data: np.ndarray, step: float,
+               meta: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part.npz")
+    np.savez(tmp, t=np.asarray(t, float), data=np.asarray(data, float),
+             columns=np.array(list(columns), dtype=str), step=np.array(float(step)),
+             meta=np.array(json.dumps(meta, default=_json_default)))
+    os.replace(tmp, path)
+
+
+def load_entry(path: Path):
+    """(t, columns, data, step, meta) or None if absent or unreadable (then deleted)."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = (z["t"].copy(), [str(c) for c in z["columns"]], z["data"].copy(), float(z["step"]),
+                   json.loads(str(z["meta"])))
+        return out
+    except Exception:   # a corrupt entry is recomputed, never trusted
+        path.unlink(missing_ok=True)
+        return None
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)

@@ -7,7 +7,7 @@ channels (sensor ``disp``, flexible gimbal angles) are zero. Kinematic channels 
 Pinocchio's frame placements and velocities, not from sadacs' own kinematics.
 
 Integration: classical RK4 on (q, v) with Pinocchio's ``integrate`` for the configuration,
-``substeps`` steps per sample. Summing stage twists makes the free-flyer attitude 2nd order
+``substeps`` steps per sample, split at the load-profile breakpoints. Summing stage twists makes the free-flyer attitude 2nd order
 (sadacs' Munthe-Kaas integrator is 4th), so substeps are kept small for a cross-check.
 """
 from __future__ import annotations
@@ -67,7 +67,12 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
     out = np.empty((N + 1, len(sim.columns)))
     U3 = cmds = None
     k0 = 0
-    hs = h / substeps
+    # steps are split at the load-profile breakpoints, as in the fast solver
+    seg_ends = [[] for _ in range(N)]
+    for b in sim.breakpoints:
+        kk = int(np.floor(b / h))
+        if 0 <= kk < N and times[kk] + 1e-9 * h < b < times[kk + 1] - 1e-9 * h:
+            seg_ends[kk].append(float(b))
     has_ctrl = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd" for c in sc.controllers)
     for k in range(N + 1):
         if k < N and (U3 is None or k >= k0 + len(U3)):
@@ -79,8 +84,10 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
         if k == N:
             break
         u_ctrl = sim._control(k - k0, cmds, q, v, zeros_y, zeros_y) if has_ctrl else np.zeros(sim.n_in)
-        for j in range(substeps):
-            ta = times[k] + j * hs
+        edges = [times[k]] + seg_ends[k] + [times[k + 1]]
+        sub = [(a + j * (b - a) / substeps, (b - a) / substeps) for a, b in zip(edges[:-1], edges[1:])
+               for j in range(substeps)]
+        for ta, hs in sub:
             U = sim.u_open(np.array([ta, ta + 0.5 * hs, np.nextafter(ta + hs, -np.inf)])) + u_ctrl
             k1v = vp
             k1a = accel(qp, vp, U[0])

@@ -186,9 +186,9 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, ref, ref_df, abl_run
     c = fast.result.counters
     extremes = ""
     if truth_df is not None:
-        c = "sensor.beam.tip.disp.y"
-        ext = {"sadacs": float(fast.result.to_frame()[c].min()), "FFRF reference": float(ref_df[c].min()),
-               "geometrically exact": float(truth_df[c].min())}
+        tip = "sensor.beam.tip.disp.y"
+        ext = {"sadacs": float(fast.result.to_frame()[tip].min()), "FFRF reference": float(ref_df[tip].min()),
+               "geometrically exact": float(truth_df[tip].min())}
         extremes = ("Minimum tip deflection (m): " + ", ".join(f"{k} {v:.4g}" for k, v in ext.items())
                     + ". The fast solver has no Omega^2 terms at all (the 'drop all Omega^2 terms' value);"
                     " the FFRF reference keeps the centrifugal softening but has no geometric stiffening,"

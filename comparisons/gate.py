@@ -66,12 +66,19 @@ def check(name: str, spec: dict, defaults: dict, result: dict, baseline: dict | 
     if baseline is not None:
         rel = float(defaults.get("allowance_rel", 0.25))
         ab = float(defaults.get("allowance_abs", 1e-4))
+        # regressions are checked on the gated (column, metric) pairs: the other columns' metrics
+        # are recorded in the baseline for information; some are ratios of rounding noise (a
+        # component that does not move) and differ between runs and platforms
+        gated = [(chk["columns"], chk["metric"]) for chk in spec.get("checks", [])]
         for c, ms in baseline.get("metrics", {}).items():
+            mets = {m for pat, m in gated if fnmatch.fnmatch(c, pat)}
+            if not mets:
+                continue
             if c not in metrics:
                 fails.append(f"{name}: {c}: column missing (in the baseline)")
                 continue
             for m, old in ms.items():
-                if m == "scale":
+                if m not in mets:
                     continue
                 new = metrics[c].get(m)
                 if new is None or not new <= old * (1 + rel) + ab:

@@ -171,6 +171,23 @@ def cmd_linearize(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .simulate import write_table
+    from .sweep import parse_vary, sweep
+
+    vary = parse_vary(args.vary)
+    if not vary:
+        raise SystemExit("sweep: give at least one --vary KEY=[v1, v2, ...]")
+    df = sweep(args.file, vary, args.overrides, args.variant, workers=args.workers,
+               scheduler=args.scheduler, cache_dir=_cache(args), progress=not args.quiet)
+    if args.output:
+        write_table(df, Path(args.output))
+        print(f"sweep: {len(df)} runs -> {args.output}", file=sys.stderr)
+    else:
+        print(df.to_csv(index=False, float_format="%.6g"), end="")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
@@ -210,6 +227,16 @@ def main(argv: list[str] | None = None) -> int:
     _add_common(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_linearize)
+
+    p = sub.add_parser("sweep", help="a parameter study over scenario variants (locally or on Dask)")
+    _add_common(p)
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=[v1,v2,...]",
+                   help="a key and its values (TOML array); repeatable: the Cartesian product is run")
+    p.add_argument("-o", "--output", default=None, help="table of results (.csv or .parquet); default stdout")
+    p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: sequential)")
+    p.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("gate", help="CI validation gate over the scenario library")
     p.add_argument("--scenario", action="append", default=[], help="only this scenario (repeatable)")

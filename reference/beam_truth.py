@@ -81,13 +81,8 @@ def spin_up_angle(t, W, T):
 
 
 def _cache_dir(cache_dir) -> Path | None:
-    if cache_dir is False:
-        return None
-    if cache_dir is None:
-        base = Path(os.environ.get("SADACS_CACHE_DIR", Path.home() / ".cache" / "sadacs"))
-    else:
-        base = Path(cache_dir)
-    return base / "beam_truth"
+    from .result_cache import cache_root
+    return cache_root(cache_dir, "beam_truth")
 
 
 def _key(args: dict) -> str:

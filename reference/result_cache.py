@@ -20,18 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
+from sadacs.craig_bampton import default_cache_dir
 
-def cache_root(cache_dir=None) -> Path | None:
-    """Directory of the reference result cache, or None when caching is disabled
-    (``cache_dir=False``). ``cache_dir=None``: ``$SADACS_CACHE_DIR/reference`` (default
-    ``~/.cache/sadacs/reference``); a path: ``<path>/reference``."""
+
+def cache_root(cache_dir=None, sub: str = "reference") -> Path | None:
+    """Directory of a reference-side result cache, or None when caching is disabled
+    (``cache_dir=False``). ``cache_dir=None``: ``<sadacs cache>/<sub>`` (``$SADACS_CACHE_DIR``,
+    default ``~/.cache/sadacs``, as for the reduction cache); a path: ``<path>/<sub>``."""
     if cache_dir is False:
         return None
-    if cache_dir is None:
-        base = Path(os.environ.get("SADACS_CACHE_DIR", Path.home() / ".cache" / "sadacs"))
-    else:
-        base = Path(cache_dir)
-    return base / "reference"
+    base = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    return base / sub
 
 
 def result_key(scenario, step, version: str) -> str:

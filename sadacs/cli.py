@@ -88,13 +88,18 @@ def cmd_modes(args) -> int:
     return 0
 
 
+def _output_path(args) -> Path:
+    out = Path(args.output)
+    if out.suffix not in (".csv", ".parquet"):
+        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+    return out
+
+
 def cmd_simulate(args) -> int:
     from .scenario import load_scenario
     from .simulate import simulate
 
-    out = Path(args.output)
-    if out.suffix not in (".csv", ".parquet"):
-        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+    out = _output_path(args)
     sc = load_scenario(args.file, args.overrides, args.variant)
     res = simulate(sc, _cache(args), progress=None if not args.quiet else False)
     res.write(out)
@@ -112,9 +117,7 @@ def cmd_reference(args) -> int:
     from .scenario import load_scenario
     from .simulate import write_table
 
-    out = Path(args.output)
-    if out.suffix not in (".csv", ".parquet"):
-        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+    out = _output_path(args)
     sc = load_scenario(args.file, args.overrides, args.variant)
     if args.rigid:
         from reference.pinocchio_run import run_rigid

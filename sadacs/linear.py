@@ -205,14 +205,26 @@ def linearize(sim: Simulator) -> LinearModel:
                 row[n_r:] = CS[i]
             add(ch, row, kind == "rate", None if Dx is None else Dx[i])
         elif p[0] == "sensor":
-            if CR is None:       # rigid scene: sensors move rigidly; disp is zero
+            if CR is None:       # rigid scene: sensors move rigidly with their body; disp is zero
                 b = s.body_index(p[1])
                 c = s.comps[b]
+                kb = sim.pos[b]
                 if p[3] == "disp":
                     for ax in "xyz":
                         add(f"{ch}.{ax}", np.zeros(n))
                     continue
-                raise NotImplementedError("sensor pos/rot of a rigid-only scene are not linearised yet")
+                Tw = _body_twist_jacobian(sim, kb)          # (6, n_r): [v_origin, omega], body frame
+                Rb = kin.R[kb]
+                ps = c.sensor_points[c.sensor_index(p[2])]
+                if p[3] == "pos":
+                    blk = Rb @ (Tw[:3] + np.cross(Tw[3:].T, ps).T)
+                else:
+                    blk = Rb @ Tw[3:]
+                for k, ax in enumerate("xyz"):
+                    row = np.zeros(n)
+                    row[:n_r] = blk[k]
+                    add(f"{ch}.{ax}", row)
+                continue
             b = s.body_index(p[1])
             Rb = kin.R[sim.pos[b]]
             key = (p[1], p[2])
@@ -233,22 +245,22 @@ def linearize(sim: Simulator) -> LinearModel:
                 # body angular velocity = rigid part (finite-difference-free: from the rigid
                 # Jacobian) plus the flexible rotation rate of the body's reference frame
                 row = np.zeros(n)
-                J = _body_rate_jacobian(sim, kb)
-                row[:n_r] = J[k]
+                row[:n_r] = _body_twist_jacobian(sim, kb)[3 + k]
                 add(f"{ch}.{ax}", row, rate=True)
     C = np.array(out_rows).reshape(-1, 2 * n)
     D = np.array(D_rows).reshape(-1, m)
     return LinearModel(A, B, C, D, in_names, out_names, Mt, Ct, Kt)
 
 
-def _body_rate_jacobian(sim: Simulator, kb: int) -> np.ndarray:
-    """(3, 6 + n_free): body kb's angular velocity (body frame) per unit generalised velocity."""
+def _body_twist_jacobian(sim: Simulator, kb: int) -> np.ndarray:
+    """(6, 6 + n_free): body kb's twist [origin velocity, angular velocity] (body frame) per unit
+    generalised velocity, at the initial configuration."""
     n_r = sim.packed.nv
-    J = np.zeros((3, n_r))
+    J = np.zeros((6, n_r))
     for j in range(n_r):
         v = np.zeros(n_r)
         v[j] = 1.0
-        J[:, j] = rb.forward_kinematics(sim.packed, sim.q0, v).twist[kb, 3:]
+        J[:, j] = rb.forward_kinematics(sim.packed, sim.q0, v).twist[kb]
     return J
 
 

@@ -454,9 +454,6 @@ def check_references(sc: Scenario) -> list[str]:
             for kind in ("interfaces", "sensors"):
                 for pname, p in getattr(c, kind).items():
                     out += _patch_in_box(c, p, f"components.{cname}.{kind}.{pname}")
-        else:
-            com = np.array(c.com)
-            del com
     out += _unique([b.name for b in sc.bodies], "bodies")
     out += _unique([h.name for h in sc.hinges], "hinges")
     out += _unique([ld.name for ld in sc.loads], "loads")

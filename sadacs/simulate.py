@@ -44,7 +44,7 @@ from .flexible import FlexibleModel, build_flexible, map_state, step_modal
 from .loads import command_breakpoints, command_value, profile_breakpoints, profile_value
 from .merge import merge
 from .modes import system_modes
-from .rotations import exp_so3, log_so3, matrix_to_quat, quat_to_matrix
+from .rotations import exp_so3, log_so3, quat_to_matrix
 from .scenario import Scenario, channel_columns
 from .system import System, build_system
 

@@ -91,3 +91,29 @@ def test_cli_json_contract():
     assert all(len(p) == 2 for p in d["poles"])
     assert np.array(d["D"]).shape == (len(d["outputs"]), len(d["inputs"]))
     assert "hinge.shoulder.torque2 -> hinge.shoulder.angle2" in d["zeros"]
+
+
+def test_rigid_scene_sensor_outputs_are_the_rigid_kinematics():
+    """A rigid-only scene: the linear sensor position/rotation rows equal finite differences of
+    the rigid solver's kinematics."""
+    from .test_simulate import rigid_only_scene
+    from sadacs import rigid as rb
+    d = rigid_only_scene().model_dump()
+    d["outputs"]["channels"] = ["sensor.panel.tip.pos", "sensor.panel.tip.rot"]
+    from sadacs.scenario import parse_scenario
+    sim = Simulator(parse_scenario(d))
+    lm = linearize(sim)
+    n = lm.A.shape[0] // 2
+    nv = sim.packed.nv
+    kb = sim.pos[1]
+    pt = sim.system.comps[1].sensor_points[0]
+    h = 1e-7
+    for j in range(nv):
+        v = np.zeros(nv)
+        v[j] = 1.0
+        kin = rb.forward_kinematics(sim.packed, sim.q0, v)
+        w_N = kin.R[kb] @ kin.twist[kb, 3:]
+        vel_N = kin.R[kb] @ (kin.twist[kb, :3] + np.cross(kin.twist[kb, 3:], pt))
+        np.testing.assert_allclose(lm.C[:3, j], vel_N, atol=1e-12)
+        np.testing.assert_allclose(lm.C[3:6, j], w_N, atol=1e-12)
+    del h, n

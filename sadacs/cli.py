@@ -1,4 +1,5 @@
-"""Command line: ``sadacs modes|simulate|reference|compare|linearize|gate|sweep``.
+"""Command line: ``sadacs modes|simulate|linearize|sweep`` (and, from ``comparisons.cli``,
+``reference|compare|gate``).
 
 The contract is ``../shared/SCENARIOS.md`` (README: "Command line"). A scenario or override
 that breaks the contract is refused before any work, naming the file, the key and the reason
@@ -113,46 +114,6 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_reference(args) -> int:
-    from .scenario import load_scenario
-    from .simulate import write_table
-
-    out = _output_path(args)
-    sc = load_scenario(args.file, args.overrides, args.variant)
-    if args.rigid:
-        from reference.pinocchio_run import run_rigid
-        res = run_rigid(sc, cache_dir=_cache(args))
-        write_table(res.to_frame(), out)
-        print(f"{sc.name}: Pinocchio rigid run, {res.counters['steps']} steps, "
-              f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
-        return 0
-    from reference.exudyn_run import run_reference
-    ref = run_reference(sc, step=args.step, progress=not args.quiet)
-    write_table(ref.result.to_frame(), out)
-    print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {ref.wall_s:.3f} s -> {out}", file=sys.stderr)
-    return 0
-
-
-def cmd_compare(args) -> int:
-    from comparisons.compare import compare_scenario
-
-    summary = compare_scenario(args.file, args.out, args.overrides, args.variant, repeats=args.repeats,
-                               matched=not args.no_matched, cache_dir=_cache(args),
-                               progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    sp = {s["kind"]: s for s in summary["speed"]}
-    print(f"{summary['scenario']}: max nrms error {summary['accuracy_nrms_max']:.3g}; speedup "
-          + ", ".join(f"{k} {v['speedup_total']:.3g}x" for k, v in sp.items()))
-    return 0
-
-
-def cmd_gate(args) -> int:
-    from comparisons.gate import BASELINE, THRESHOLDS, run_gate
-
-    return run_gate(args.scenario or None, args.overrides, Path(args.thresholds or THRESHOLDS),
-                    Path(args.baseline or BASELINE), args.update_baseline,
-                    log=lambda m: print(m, file=sys.stderr))
-
-
 def cmd_linearize(args) -> int:
     from .linear import linearize, linearize_json
     from .scenario import load_scenario
@@ -191,10 +152,11 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    from .scenario import ScenarioError
-
-    ap = argparse.ArgumentParser(prog="sadacs", description=__doc__.splitlines()[0])
+def build_parser():
+    """The parser of the fast solver's commands (modes, simulate, linearize, sweep). The
+    verification commands (reference, compare, gate) are added by ``comparisons.cli``, so that
+    this package imports neither ``reference`` nor ``comparisons``."""
+    ap = argparse.ArgumentParser(prog="sadacs", description="Fast flexible-multibody simulation (SADACS) and its verification against a high-fidelity reference.")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("modes", help="component and system modes at the initial configuration")
     _add_common(p)
@@ -209,22 +171,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log", help="write counters and the mode-update log to this JSON file")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
-
-    p = sub.add_parser("reference", help="the high-fidelity reference (Exudyn), or --rigid (Pinocchio)")
-    _add_common(p)
-    p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
-    p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
-    p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
-    p.add_argument("-q", "--quiet", action="store_true")
-    p.set_defaults(func=cmd_reference)
-
-    p = sub.add_parser("compare", help="fast solver against the reference: tables, figures, report")
-    _add_common(p)
-    p.add_argument("--out", default=None, help="report folder (default reports/<scenario name>)")
-    p.add_argument("--repeats", type=int, default=3, help="timed repeats of the fast solver (median)")
-    p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
-    p.add_argument("-q", "--quiet", action="store_true")
-    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("linearize", help="state-space model at the initial configuration: poles, zeros, D")
     _add_common(p)
@@ -241,14 +187,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("gate", help="CI validation gate over the scenario library")
-    p.add_argument("--scenario", action="append", default=[], help="only this scenario (repeatable)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a key in every gated scenario (e.g. to check the gate fails)")
-    p.add_argument("--thresholds", default=None, help="thresholds file (default comparisons/gate_thresholds.toml)")
-    p.add_argument("--baseline", default=None, help="baseline file (default reports/gate_baseline.json)")
-    p.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
-    p.set_defaults(func=cmd_gate, file="(gate)")
+    return ap, sub
+
+
+def run(ap, argv=None) -> int:
+    """Parse and dispatch; a scenario that breaks the contract exits 2 with its message."""
+    from .scenario import ScenarioError
 
     args = ap.parse_args(argv)
     try:
@@ -259,6 +203,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:  # geometric refusals (gimbal lock, patches...) found while building
         print(f"error: {args.file}: {e}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The fast solver's commands alone (``python -m sadacs.cli``). The ``sadacs`` console
+    script is ``comparisons.cli:main``: these plus reference, compare and gate."""
+    ap, _ = build_parser()
+    return run(ap, argv)
 
 
 if __name__ == "__main__":

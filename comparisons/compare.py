@@ -181,6 +181,7 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, ref, ref_df, abl_run
     sp = pd.DataFrame(speed)
     sp.to_csv(out_dir / "speedup.csv", index=False, float_format="%.6g")
     figs = _figures(sc, out_dir, fast, ref_df, abl_runs, truth_df)
+    figs += _early_figure(sc, out_dir, fast, ref_df, abl_runs, ew)
     (out_dir / "table.md").write_text(_md_table(table) + "\n")
     (out_dir / "speedup.md").write_text(_md_table(sp) + "\n")
     c = fast.result.counters
@@ -217,6 +218,44 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, ref, ref_df, abl_run
         summary["min_tip_deflection"] = summary_extremes
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
+
+
+def _early_figure(sc, out_dir: Path, fast: Run, ref_df, abl_runs, ew: float) -> list[Path]:
+    """The paper's fig. 6: the early flexible response enlarged, sadacs and the reference drawn
+    apart by an offset so the flexible oscillations can be compared, and the run without the
+    residual correction (eq 23) beside them. One panel per component of the sensor rotation
+    channels (or of every channel when there is none)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df = fast.result.to_frame()
+    rot = [c for c in df.columns if ".rot." in c and c in ref_df.columns]
+    cols = rot or [c for c in df.columns if c != "t" and c in ref_df.columns]
+    cols = [c for c in cols if np.ptp(ref_df[c][ref_df["t"] <= ew]) > 0][:6]
+    if not cols:
+        return []
+    no_res = next((r.result.to_frame() for r in abl_runs if r.label.startswith("no residual")), None)
+    fig, axes = plt.subplots(len(cols), 1, figsize=(8, 2.2 * len(cols) + 0.6), squeeze=False)
+    for ax, c in zip(axes[:, 0], cols):
+        m = df["t"] <= ew
+        mr = ref_df["t"] <= ew
+        span = float(np.ptp(ref_df[c][mr]))
+        ax.plot(ref_df["t"][mr], ref_df[c][mr], "k-", lw=1.4, label="reference (Exudyn)")
+        ax.plot(df["t"][m], df[c][m] + 0.5 * span, "r-", lw=1.0, label="sadacs (offset +span/2)")
+        if no_res is not None:
+            ax.plot(no_res["t"][m], no_res[c][m] - 0.5 * span, color="tab:blue", lw=0.9,
+                    label="eq 23 off (offset -span/2)")
+        ax.set_ylabel(c.split(".", 1)[1], fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(f"{sc.name}: early flexible response (0 to {ew:g} s)", fontsize=10)
+    fig.tight_layout()
+    p = out_dir / "fig_early_response.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return [p]
 
 
 def _figures(sc, out_dir: Path, fast: Run, ref_df, abl_runs, truth_df=None) -> list[Path]:

@@ -659,7 +659,7 @@ def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SET
         if has_ctrl and k < N:
             if ctl["cmds"] is None or k >= ctl["k1"]:
                 ctl["k0"], ctl["k1"] = k, min(N, k + 2048)
-                _, ctl["cmds"] = sim._tabulate(ctl["k0"], ctl["k1"], times, None, 1)
+                _, ctl["cmds"] = sim._tabulate(ctl["k0"], ctl["k1"], times, 1)
             R_root = w_root = None
             if sim.attitude_ctrl:
                 _, R_root, w_root, _ = probe.body(root)

@@ -28,17 +28,12 @@ from .pinocchio_model import (body_poses, build_pinocchio_model, fext_to_pin, q_
 def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResult:
     t0 = time.perf_counter()
     sim = Simulator(sc, cache_dir, flexible=False)
-    s = sim.system
     model, data, maps = build_pinocchio_model(sim.tree)
     h = sc.solver.step
     N = int(round(sc.solver.duration / h))
     times = h * np.arange(N + 1)
     nf, ir, nv = sim.n_free, sim.i_root, sim.packed.nv
-    K = np.array([s.hinges[hh].stiffness[a] for hh, a in s.free_axes])
-    D = np.array([s.hinges[hh].damping[a] for hh, a in s.free_axes])
-    wrench_body = [sim.pos[s.body_index(b)] for b, _ in sim.wrench_pairs]
-    wrench_point = [s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)]
-                    for b, n in sim.wrench_pairs]
+    K, D = sim.k_axis, sim.c_axis
     zeros_y = np.zeros(sim.n_out)
 
     def loads(u):
@@ -46,11 +41,7 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
         tau[6:] = u[:nf]
         tau[:6] = u[ir:ir + 6]
         fext = np.zeros((sim.packed.nb, 6))
-        for jj, (kb, p) in enumerate(zip(wrench_body, wrench_point)):
-            c0 = ir + 6 + 6 * jj
-            F = u[c0:c0 + 3]
-            fext[kb, :3] += F
-            fext[kb, 3:] += u[c0 + 3:c0 + 6] + np.cross(p, F)
+        sim.body_wrenches(u, fext)
         return tau, fext_to_pin(model, maps, fext) if sim.wrench_pairs else None
 
     def accel(qp, vp, u):
@@ -67,17 +58,12 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
     out = np.empty((N + 1, len(sim.columns)))
     U3 = cmds = None
     k0 = 0
-    # steps are split at the load-profile breakpoints, as in the fast solver
-    seg_ends = [[] for _ in range(N)]
-    for b in sim.breakpoints:
-        kk = int(np.floor(b / h))
-        if 0 <= kk < N and times[kk] + 1e-9 * h < b < times[kk + 1] - 1e-9 * h:
-            seg_ends[kk].append(float(b))
-    has_ctrl = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd" for c in sc.controllers)
+    seg_ends = sim.segment_ends(times)      # steps split at the load-profile breakpoints
+    has_ctrl = sim.has_sampled_control
     for k in range(N + 1):
         if k < N and (U3 is None or k >= k0 + len(U3)):
             k0 = k
-            U3, cmds = sim._tabulate(k, min(N, k + 2048), times, [[]] * N, 1)
+            U3, cmds = sim._tabulate(k, min(N, k + 2048), times, 1)
         q = q_from_pin(maps, qp)
         v = v_from_pin(maps, vp)
         _record_pin(sim, model, data, maps, out[k], qp, q, v)

@@ -97,22 +97,24 @@ def box_component(name: str, spec, material) -> FEComponent:
     """Build a structured solid box component from a scenario ``BoxComponent`` and ``Material``."""
     nodes, elements = fe.box_mesh(spec.size, spec.corner, spec.divisions, spec.element)
     M, K = fe.assemble(nodes, elements, spec.element, material.E, material.nu, material.rho)
-    interfaces = []
-    for iname, p in spec.interfaces.items():
-        ids = _patch_nodes(nodes, elements, p, f"components.{name}.interfaces.{iname}")
-        if p.face is not None:
-            point = _face_centre(spec, p.face)
-        else:
-            point = np.asarray(p.point, dtype=float)
-        interfaces.append(NodeSet(iname, point, ids))
-    sensors = []
-    for sname, p in spec.sensors.items():
-        ids = _patch_nodes(nodes, elements, p, f"components.{name}.sensors.{sname}")
-        if p.face is not None:
-            point = _face_centre(spec, p.face)
-        else:
-            point = nodes[int(np.argmin(np.linalg.norm(nodes - np.asarray(p.point), axis=1)))].copy()
-        sensors.append(NodeSet(sname, point, ids))
+
+    def node_sets(kind: str, at_node: bool) -> list[NodeSet]:
+        """Interfaces (reference point: the face centre or the given point) or sensors
+        (reported at the face centre or at the node nearest the given point)."""
+        out = []
+        for pname, p in getattr(spec, kind).items():
+            ids = _patch_nodes(nodes, elements, p, f"components.{name}.{kind}.{pname}")
+            if p.face is not None:
+                point = _face_centre(spec, p.face)
+            elif at_node:
+                point = nodes[int(np.argmin(np.linalg.norm(nodes - np.asarray(p.point), axis=1)))].copy()
+            else:
+                point = np.asarray(p.point, dtype=float)
+            out.append(NodeSet(pname, point, ids))
+        return out
+
+    interfaces = node_sets("interfaces", at_node=False)
+    sensors = node_sets("sensors", at_node=True)
     _check_disjoint(name, interfaces)
     return FEComponent(name, nodes, M, K, tuple(interfaces), tuple(sensors),
                        spec.fixed_interface_modes, elements,

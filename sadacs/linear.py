@@ -139,16 +139,10 @@ def linearize(sim: Simulator) -> LinearModel:
         By = np.zeros((n_r, m))
         By[6:] = U[:nf]
         By[:6] = U[sim.i_root:sim.i_root + 6]
-        for jj, (bname, sname) in enumerate(sim.wrench_pairs):
-            kb = sim.pos[s.body_index(bname)]
+        if sim.wrench_pairs:
             fext = np.zeros((sim.packed.nb, 6))
             for j in range(m):
-                c0 = sim.i_root + 6 + 6 * jj
-                F = U[c0:c0 + 3, j]
-                fext[:] = 0.0
-                fext[kb, :3] = F
-                fext[kb, 3:] = U[c0 + 3:c0 + 6, j] + np.cross(
-                    s.comps[s.body_index(bname)].sensor_points[s.comps[s.body_index(bname)].sensor_index(sname)], F)
+                sim.body_wrenches(U[:, j], fext)
                 By[:, j] += -rb.rnea(sim.packed, q0, np.zeros(n_r), np.zeros(n_r), fext)
         Be = np.zeros((0, m))
         CR = CS = Dx = None

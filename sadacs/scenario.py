@@ -60,7 +60,18 @@ class Patch(_Model):
         return self
 
 
-class BoxComponent(_Model):
+class _Component(_Model):
+    """What every component kind shares: at least one interface."""
+
+    @field_validator("interfaces", check_fields=False)
+    @classmethod
+    def _some_interface(cls, v):
+        if not v:
+            raise ValueError("a component needs at least one interface")
+        return v
+
+
+class BoxComponent(_Component):
     """A flexible component: structured solid mesh of a box."""
     shape: Literal["box"]
     size: Vec3
@@ -86,15 +97,9 @@ class BoxComponent(_Model):
             raise ValueError("divisions must be at least 1 along every axis")
         return v
 
-    @field_validator("interfaces")
-    @classmethod
-    def _some_interface(cls, v):
-        if not v:
-            raise ValueError("a component needs at least one interface")
-        return v
 
 
-class RigidComponent(_Model):
+class RigidComponent(_Component):
     """A rigid component: mass properties only."""
     shape: Literal["rigid"]
     mass: float = Field(gt=0, description="kg")
@@ -124,12 +129,6 @@ class RigidComponent(_Model):
                 raise ValueError(f"{k}: a rigid component's interfaces and sensors are points")
         return v
 
-    @field_validator("interfaces")
-    @classmethod
-    def _some_interface(cls, v):
-        if not v:
-            raise ValueError("a component needs at least one interface")
-        return v
 
 
 ComponentSpec = Annotated[Union[BoxComponent, RigidComponent], Field(discriminator="shape")]

@@ -155,6 +155,11 @@ class Simulator:
                          "reduction_cache_hits": s.stats.get("cache_hits", 0)}
         self._layout_inputs()
         self._layout_outputs()
+        self.wrench_targets = [(self.pos[s.body_index(b)],
+                                s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)])
+                               for b, n in self.wrench_pairs]
+        self.has_sampled_control = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
+                                       for c in sc.controllers)
         self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         self._open_loop()
@@ -335,7 +340,30 @@ class Simulator:
     # -- loop -----------------------------------------------------------------------------------
     CHUNK = 4096   # steps whose open-loop inputs and commands are tabulated at once
 
-    def _tabulate(self, k0, k1, times, seg_ends, nsub):
+    def body_wrenches(self, U, out) -> None:
+        """Body-load inputs of U (..., n_in) as rigid-solver external wrenches, written into out
+        (..., nb, 6): force, and torque about the body origin (sensor point p: torque + p x F),
+        in the body frame."""
+        out[...] = 0.0
+        for jj, (kb, p) in enumerate(self.wrench_targets):
+            c0 = self.i_root + 6 + 6 * jj
+            F = U[..., c0:c0 + 3]
+            out[..., kb, :3] += F
+            out[..., kb, 3:] += U[..., c0 + 3:c0 + 6] + np.cross(p, F)
+
+    def segment_ends(self, times) -> list[list[float]]:
+        """Per step k of the sample grid ``times``, the load-profile breakpoints strictly inside
+        it (the loop splits those steps there, so discontinuous profiles cost no order)."""
+        h = self.opts.step
+        N = len(times) - 1
+        ends = [[] for _ in range(N)]
+        for b in self.breakpoints:
+            k = int(np.floor(b / h))
+            if 0 <= k < N and times[k] + 1e-9 * h < b < times[k + 1] - 1e-9 * h:
+                ends[k].append(float(b))
+        return ends
+
+    def _tabulate(self, k0, k1, times, nsub):
         """Open-loop inputs at the RK stage times of steps k0..k1-1 without inner breakpoints
         (N, nsub, 3, n_in), and the controllers' commands at the sample times."""
         h = self.opts.step
@@ -354,12 +382,7 @@ class Simulator:
         N = int(round(self.opts.duration / h))
         times = h * np.arange(N + 1)
         nsub = self.opts.rigid_substeps
-        # segment grid: sample times plus breakpoints strictly inside a step
-        seg_ends = [[] for _ in range(N)]
-        for b in self.breakpoints:
-            k = int(np.floor(b / h))
-            if 0 <= k < N and times[k] + 1e-9 * h < b < times[k + 1] - 1e-9 * h:
-                seg_ends[k].append(float(b))
+        seg_ends = self.segment_ends(times)
         q, v = self.q0.copy(), self.v0.copy()
         fb = self.fb
         r = fb.r if fb is not None else 0
@@ -372,9 +395,6 @@ class Simulator:
         taus = np.zeros((3, nv))
         fext = np.zeros((3, nb_, 6))
         has_wrench = bool(self.wrench_pairs)
-        wrench_body = [self.pos[s.body_index(b)] for b, _ in self.wrench_pairs]
-        wrench_point = [s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)]
-                        for b, n in self.wrench_pairs]
         merge_free = np.array([s.hinges[hh].angles[a] for hh, a in s.free_axes])
         thr = np.radians(self.opts.update_threshold_deg)
         updates = []
@@ -382,7 +402,7 @@ class Simulator:
         y = np.zeros(self.n_out)
         yd = np.zeros(self.n_out)
         passive = any(np.any(hd.stiffness[hd.free] > 0) or np.any(hd.damping[hd.free] > 0) for hd in s.hinges)
-        has_ctrl = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd" for c in sc.controllers)
+        has_ctrl = self.has_sampled_control
         u_hold = np.zeros(self.n_in)
         U3 = cmds = None
         k0 = 0
@@ -391,19 +411,14 @@ class Simulator:
             taus[:, 6:] = U[:, :nf]
             taus[:, :6] = U[:, ir:ir + 6]
             if has_wrench:
-                fext[:] = 0.0
-                for jj, (kb, p) in enumerate(zip(wrench_body, wrench_point)):
-                    c0 = ir + 6 + 6 * jj
-                    F = U[:, c0:c0 + 3]
-                    fext[:, kb, :3] += F
-                    fext[:, kb, 3:] += U[:, c0 + 3:c0 + 6] + np.cross(p, F)
+                self.body_wrenches(U, fext)
                 return rb.step_rk4(self.packed, q, v, hs, taus, fext)
             return rb.step_rk4(self.packed, q, v, hs, taus)
 
         for k in range(N + 1):
             if k < N and (U3 is None or k >= k0 + len(U3)):
                 k0 = k
-                U3, cmds = self._tabulate(k, min(N, k + self.CHUNK), times, seg_ends, nsub)
+                U3, cmds = self._tabulate(k, min(N, k + self.CHUNK), times, nsub)
             if fb is not None:
                 y = fb.Cm @ eta + fb.D @ u_prev
                 yd = fb.Cm @ etad

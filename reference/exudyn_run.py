@@ -800,7 +800,7 @@ def _to_cache(path, run: ReferenceRun) -> None:
 
 def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=None, *,
                   use_cache: bool = True, settings: ReferenceSettings | None = None,
-                  simulator: Simulator | None = None) -> ReferenceRun:
+                  simulator: Simulator | None = None, modes_cache: dict | None = None) -> ReferenceRun:
     """Run a validated scenario in Exudyn, fully nonlinearly; same output table as the fast solver
     (samples ``k * solver.step``, columns ``channel_columns(ch)`` for every output channel).
 
@@ -815,6 +815,8 @@ def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=Non
     use_cache : False recomputes (and refreshes the entry); a cached result keeps the original
         run's wall time and counters and says ``cached: True``.
     settings : :class:`ReferenceSettings` (integrator, Newton, modes), default ``DEFAULT_SETTINGS``.
+    modes_cache : a dict that keeps Exudyn's component modes (HCB) across calls (a warm start for
+        timing); None: computed afresh in this call (a cold start).
     """
     opts = settings or DEFAULT_SETTINGS
     step = sc.reference.step if step is None else step
@@ -824,7 +826,7 @@ def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=Non
         if got is not None:
             return got
     sim = simulator or Simulator(sc, cache_dir, flexible=False)
-    modes_cache: dict = {}
+    modes_cache = {} if modes_cache is None else modes_cache
 
     def fixed(h):
         if use_cache:

@@ -1,9 +1,11 @@
 """On-disk cache of reference runs, so that comparisons do not rerun an unchanged reference.
 
-Key: sha256 of the scenario's ``model_dump_json()``, the step setting (a number, or ``"auto"``)
-and a code version string (the runner's version, Exudyn's version and the reduction code's).
-Anything that changes the scene, the loads, the controllers, the outputs, the sample period, the
-duration or the reference tolerance changes the JSON, hence the key.
+Key: sha256 of the scenario's JSON without the fast solver's own settings (``FAST_ONLY``: the
+reference does not read them, so an ablation of the fast solver reuses the reference run), the
+step setting (a number, or ``"auto"``) and a code version string (the runner's version, Exudyn's
+version and the reduction code's). Anything the reference reads (the scene, the loads, the
+controllers, the outputs, the sample period, the duration, ``solver.modal_damping``, the reference
+settings) changes the JSON, hence the key.
 
 Entries are ``.npz`` files (``allow_pickle=False``) under ``<root>/reference/`` with root
 ``$SADACS_CACHE_DIR`` (default ``~/.cache/sadacs``) or the ``cache_dir`` given: ``t`` (n,),
@@ -33,10 +35,18 @@ def cache_root(cache_dir=None, sub: str = "reference") -> Path | None:
     return base / sub
 
 
+#: ``[solver]`` keys that only the fast solver reads (the reference integrates every component mode,
+#: with its own step, and has no rigid/flexible split)
+FAST_ONLY = ("cutoff_hz", "retained_modes", "residual", "update_threshold_deg", "mode_updates",
+             "rigid_substeps", "flexible")
+
+
 def result_key(scenario, step, version: str) -> str:
-    """sha256 hex digest of (scenario JSON, step setting, code version)."""
+    """sha256 hex digest of (scenario JSON less ``FAST_ONLY``, step setting, code version)."""
+    d = scenario.model_dump(mode="json")
+    d["solver"] = {k: v for k, v in d["solver"].items() if k not in FAST_ONLY}
     h = hashlib.sha256()
-    h.update(scenario.model_dump_json().encode())
+    h.update(json.dumps(d, sort_keys=True).encode())
     h.update(b"\0step=")
     h.update(("auto" if step == "auto" else repr(float(step))).encode())
     h.update(b"\0version=")

@@ -276,6 +276,7 @@ class Solver(_Model):
     update_threshold_deg: float = Field(default=5.0, gt=0)
     mode_updates: bool = True
     rigid_substeps: int = Field(default=1, ge=1)
+    flexible: bool = Field(default=True, description="false: the rigid tree alone, no FB (an ablation)")
 
 
 class Reference(_Model):

@@ -163,7 +163,7 @@ class Simulator:
         self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         self._open_loop()
-        self.flexible = s.flexible and flexible
+        self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
         self.fb: FlexibleModel | None = None
         if self.flexible:

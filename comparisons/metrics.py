@@ -1,9 +1,11 @@
-"""Error metrics between a fast-solver history and the reference (all named and documented).
+"""Error metrics between a fast-solver history and a reference (all named and documented).
 
-Every metric compares one column ``a`` (sadacs) with the same column ``b`` of the reference at
-its converged step, on the common sample times, and is normalised by the reference's own
-excursion ``S = max_t |b(t) - b(0)|`` (so an angle that starts at a locked offset is measured
-by how far it moves, not by the offset), taken over all components of a vector channel:
+Every metric compares one column ``a`` (the run measured) with the same column ``b`` of the
+truth (the converged reference), on the common sample times.
+
+**Total-motion metrics** are normalised by the truth's own excursion ``S = max_t |b(t) - b(0)|``
+(so an angle that starts at a locked offset is measured by how far it moves), taken over all
+components of a vector channel:
 
 * ``nrms``     : ``RMS_t(a - b) / S`` over the whole history.
 * ``peak``     : ``max_t |a - b| / S``.
@@ -13,13 +15,50 @@ by how far it moves, not by the offset), taken over all components of a vector c
   over windows of ``W`` seconds: insensitive to the phase drift of long undamped vibration.
 * ``first_half``: ``max |a - b| / S`` over the first half of the run (gimbal-angle criterion).
 
-Values are dimensionless; ``inf`` means the reference does not move (S = 0) but sadacs does.
+**Flexible-part metrics.** Hinge and attitude channels are dominated by the rigid slew, so an
+error normalised by ``S`` says nothing about the flexible solution. The *flexible part* of a
+column is the column minus the same scene's rigid-only response ``r`` (the rigid tree alone,
+same loads and controllers): ``b_f = b - r`` for the truth, ``a_f = a - r`` for the run. Both
+are taken against the same ``r``, so ``a_f - b_f = a - b``: what changes is the normalisation,
+by the flexible excursion ``S_f = max_t |b_f(t) - b_f(0)|`` (over the channel's components):
+
+* ``flex_nrms`` : ``RMS_t(a - b) / S_f``; ``flex_peak`` : ``max_t |a - b| / S_f``;
+* ``flex_early``: ``max |a - b| / S_f(early)`` over the early window.
+
+A run that drops its flexible solution (``a = r``) has ``flex_nrms = RMS(b_f) / S_f``, of order
+0.3-0.7: no flexible-part threshold below that passes it.
+
+**Noise floor.** A channel whose truth excursion ``S`` (or flexible excursion ``S_f``) is below
+``NOISE_FLOOR_REL`` times the scene's scale for its quantity is marked "no signal" (``signal`` /
+``flex_signal`` false): it is left out of headlines, matched accuracy, gates and figures. The
+scene's scale of a quantity (``angle``: hinge angles, sensor rotations, attitudes, rad;
+``rate``: rad/s; ``length``: displacements and positions, m) is the largest total excursion of
+the truth over the columns of that quantity; for ``length``, at least the size of the scene's
+largest component (``scene_size``: a structure of 3 m has a length scale of 3 m even when its
+outputs are elastic displacements of microns). ``NOISE_FLOOR_REL = 1e-6``: about a hundred
+times the reference's Newton tolerance (relative 1e-8 of the state) and the level of the
+reference's known modelling lag (its ZOH torques lag by O(h): 3e-7 rad on closed-loop-slew),
+far below the flexible responses that matter (1e-4..1e-2 of the scale in the library).
+
+**Headline.** The headline of a run is its worst ``flex_nrms`` over the comparable columns that
+carry flexible signal, with the column named (``headline``); a scene without any flexible signal
+(a rigid scene) falls back to the worst total ``nrms``.
+
+Hinge ``rigid<k>`` columns are the fast solver's rigid part; the reference has no rigid/flexible
+split (it writes the total there), so they are not compared with it (``comparable``). ``body.*``
+columns are compared on their total motion only (``flexible_part_defined``).
+
+Values are dimensionless; ``inf`` means the truth does not move (S = 0) but the run does.
 """
 from __future__ import annotations
 
 import numpy as np
 
 METRICS = ("nrms", "peak", "early", "first_half", "envelope")
+FLEX_METRICS = ("flex_nrms", "flex_peak", "flex_early")
+HEADLINE_METRIC = "flex_nrms"
+NOISE_FLOOR_REL = 1e-6
+QUANTITIES = ("angle", "rate", "length")
 
 
 def _scale(b: np.ndarray) -> float:
@@ -45,7 +84,7 @@ def running_envelope(t: np.ndarray, x: np.ndarray, window: float) -> np.ndarray:
 
 def channel_metrics(t: np.ndarray, a: np.ndarray, b: np.ndarray, early_window: float,
                     envelope_window: float, scale: float | None = None) -> dict[str, float]:
-    """All metrics of one column (see the module docstring); ``scale`` overrides S."""
+    """The total-motion metrics of one column (see the module docstring); ``scale`` overrides S."""
     S = _scale(b) if scale is None else scale
     d = a - b
     e = t <= early_window + 1e-12
@@ -76,23 +115,131 @@ def channel_of(column: str) -> str:
     return head if last in ("x", "y", "z", "w") else column
 
 
+def quantity(column: str) -> str:
+    """The physical quantity of a column: ``angle`` (rad), ``rate`` (rad/s) or ``length`` (m)."""
+    parts = column.split(".")
+    if parts[0] == "hinge":
+        return "rate" if parts[2].startswith("rate") else "angle"
+    if parts[0] == "body":
+        return "rate" if parts[2] == "rate" else "angle"
+    return "angle" if parts[3] == "rot" else "length"
+
+
+UNITS = {"angle": "rad", "rate": "rad/s", "length": "m"}
+
+
+def comparable(column: str) -> bool:
+    """False for hinge ``rigid<k>`` columns: the reference has no rigid/flexible split."""
+    parts = column.split(".")
+    return not (parts[0] == "hinge" and parts[2].startswith("rigid"))
+
+
+def flexible_part_defined(column: str) -> bool:
+    """Whether a column's flexible part means the same in both codes. Not for ``body.<b>.*``:
+    by the channel table they are the body's rigid motion, which in sadacs is the rigid solver's
+    (no flexible part at all), in the reference the body's actual (floating-frame) motion; the
+    flexible motion of a body is measured by its sensors. Not for hinge ``rigid<k>`` either."""
+    return comparable(column) and not column.startswith("body.")
+
+
+def _group_scales(cols: list[str], X: np.ndarray) -> dict[str, float]:
+    """Per channel, the largest excursion among its components."""
+    out: dict[str, float] = {}
+    for j, c in enumerate(cols):
+        g = channel_of(c)
+        out[g] = max(out.get(g, 0.0), _scale(X[:, j]))
+    return out
+
+
+def component_size(comp) -> float:
+    """Characteristic length of a reduced component (m): twice the largest distance of an
+    interface or sensor point from its centre of mass, at least its radius of gyration."""
+    pts = [np.asarray(p, float).reshape(-1, 3) for p in (comp.interface_points, comp.sensor_points)]
+    P = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 3))])
+    d = float(np.max(np.linalg.norm(P - np.asarray(comp.com, float), axis=1)))
+    rg = float(np.sqrt(np.trace(np.asarray(comp.inertia, float)) / max(float(comp.mass), 1e-300)))
+    return max(2.0 * d, rg)
+
+
+def scene_size(system) -> float:
+    """The largest component size of a system (m): the scene's length scale."""
+    return max(component_size(c) for c in system.comps)
+
+
+def scene_scales(cols: list[str], B: np.ndarray, size: float = 0.0) -> dict[str, float]:
+    """Per quantity, the largest total excursion of the truth over its comparable columns
+    (``length``: at least ``size``, m)."""
+    out = {q: 0.0 for q in QUANTITIES}
+    out["length"] = float(size)
+    for j, c in enumerate(cols):
+        if comparable(c):
+            out[quantity(c)] = max(out[quantity(c)], _scale(B[:, j]))
+    return out
+
+
 def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float = 0.5,
-                   columns=None) -> list[dict]:
-    """Metric rows (one per column) between two output tables (pandas, column ``t`` first).
+                   columns=None, rigid_df=None, floor_rel: float = NOISE_FLOOR_REL,
+                   size: float = 0.0) -> list[dict]:
+    """Metric rows (one per column) of ``fast_df`` against the truth ``ref_df`` (pandas tables,
+    column ``t`` first). With ``rigid_df`` (the scene's rigid-only response on any grid), every
+    row also carries the flexible-part metrics; without it the flexible part is the total.
+    ``size`` (m): the scene's length scale for the noise floor (``scene_size``).
 
     The components of one vector channel (x, y, z; or w, x, y, z) share one scale: the largest
     excursion among them, so a component that does not move is measured against the motion of
-    the channel, not against its own rounding noise."""
+    the channel, not against its own rounding noise. Row keys: ``column``, ``quantity``,
+    ``comparable``, the METRICS, ``scale``, ``signal``, the FLEX_METRICS, ``flex_scale``,
+    ``flex_signal``."""
     cols = [c for c in (columns or fast_df.columns) if c != "t" and c in ref_df.columns]
     t = fast_df["t"].to_numpy()
     B = align(t, None, ref_df["t"].to_numpy(), ref_df[cols].to_numpy())
-    group_scale: dict[str, float] = {}
-    for j, c in enumerate(cols):
-        g = channel_of(c)
-        group_scale[g] = max(group_scale.get(g, 0.0), _scale(B[:, j]))
+    A = fast_df[cols].to_numpy()
+    if rigid_df is not None:
+        R = align(t, None, rigid_df["t"].to_numpy(), rigid_df[cols].to_numpy())
+    else:
+        R = np.zeros_like(B)
+    Bf = B - R
+    gs, gsf = _group_scales(cols, B), _group_scales(cols, Bf)
+    scene = scene_scales(cols, B, size)
+    e = t <= early_window + 1e-12
+    gse = _group_scales(cols, Bf[e])
     rows = []
     for j, c in enumerate(cols):
-        m = channel_metrics(t, fast_df[c].to_numpy(), B[:, j], early_window, envelope_window,
-                            scale=group_scale[channel_of(c)])
-        rows.append({"column": c, **m})
+        g, q = channel_of(c), quantity(c)
+        m = channel_metrics(t, A[:, j], B[:, j], early_window, envelope_window, scale=gs[g])
+        d = A[:, j] - B[:, j]
+        Sf = gsf[g]
+        floor = floor_rel * scene[q]
+        rows.append({"column": c, "quantity": q, "comparable": comparable(c), **m,
+                     "signal": bool(gs[g] > floor),
+                     "flex_nrms": _ratio(float(np.sqrt(np.mean(d ** 2))), Sf),
+                     "flex_peak": _ratio(float(np.max(np.abs(d))), Sf),
+                     "flex_early": _ratio(float(np.max(np.abs(d[e]))), max(gse[g], 1e-9 * Sf)),
+                     "flex_scale": Sf, "flex_signal": bool(Sf > floor and flexible_part_defined(c))})
     return rows
+
+
+def measured(rows: list[dict], flexible: bool = True) -> list[dict]:
+    """The rows a headline, a gate or a matched-accuracy search may use: comparable columns with
+    signal (flexible signal when ``flexible``)."""
+    key = "flex_signal" if flexible else "signal"
+    return [r for r in rows if r["comparable"] and r[key]]
+
+
+def headline(rows: list[dict]) -> tuple[float, str, str]:
+    """(value, column, metric): the worst ``flex_nrms`` over the measured rows with flexible
+    signal; a scene without flexible signal: the worst total ``nrms`` over signal rows. (0, '',
+    metric) when nothing carries signal."""
+    flex = measured(rows, True)
+    use, metric = (flex, HEADLINE_METRIC) if flex else (measured(rows, False), "nrms")
+    if not use:
+        return 0.0, "", metric
+    r = max(use, key=lambda r: r[metric] if np.isfinite(r[metric]) else np.inf)
+    return float(r[metric]), r["column"], metric
+
+
+def no_signal(rows: list[dict]) -> list[str]:
+    """Columns left out as "no signal": the total motion, or the flexible part where it is
+    defined, below the floor."""
+    return [r["column"] for r in rows if r["comparable"] and
+            (not r["signal"] or (flexible_part_defined(r["column"]) and not r["flex_signal"]))]

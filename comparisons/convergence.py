@@ -1,0 +1,140 @@
+"""The reference's own error, by step refinement: a truth with an error bar.
+
+A reference is the truth only where it is converged. ``refine`` runs the reference at steps
+``h, h/2, h/4`` (cached), and estimates the error of the finest run per column from the two
+successive differences, measured with the flexible-part metric of comparisons/metrics.py
+(``flex_nrms``: RMS difference over the truth's flexible excursion):
+
+    d1 = ||y(h) - y(h/2)||,  d2 = ||y(h/2) - y(h/4)||,  p_obs = log2(d1 / d2),
+    err(h/4) ~ d2 / (2^p - 1)  with  p = clip(p_obs, P_MIN, ORDER)
+
+(Richardson). ``ORDER = 2`` is the generalised-alpha order: an observed order above it is not
+trusted (it would shrink the error bar); below ``P_MIN = 0.5`` the sequence is not in its
+asymptotic range and the bar is ``d2 / (2^0.5 - 1) = 2.4 d2`` with ``asymptotic = False``.
+
+The refinement goes on (``h/8``, ...) until the estimated error of the finest run on the
+headline metric (its worst column among those with flexible signal) is at most
+``target_ratio`` (0.1) times the fast solver's headline error against that run, or the next
+step would be below ``reference.min_step``; then ``converged`` says which happened.
+
+The error of any reference run ``s`` against the truth is measured directly (its headline
+metric against the finest run) plus the truth's own error bar: ``error_of(s)``. The production
+step is the coarsest refinement step whose error is within the target; matched accuracy
+(comparisons/compare.py) searches from there in both directions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import compare_tables, headline, measured
+
+ORDER = 2.0
+P_MIN = 0.5
+TARGET_RATIO = 0.1
+
+
+@dataclass
+class Refinement:
+    """steps : (k,) s, coarse to fine; runs : the ReferenceRun of each step; truth : the finest
+    run's table; est : per column, the estimated error of the truth (flex_nrms units); order :
+    per column, the observed order; asymptotic : per column; ref_error : the truth's error on the
+    headline metric (worst est over the columns with flexible signal) and ``ref_error_column``;
+    target : the error the truth had to reach (``target_ratio`` x the fast solver's headline),
+    converged : whether it did; log : one dict per step (step, wall_s, cached, change)."""
+    steps: list
+    runs: list
+    truth: object
+    est: dict
+    order: dict
+    asymptotic: dict
+    ref_error: float
+    ref_error_column: str
+    target: float
+    converged: bool
+    log: list = field(default_factory=list)
+    rigid_df: object = None
+    early_window: float = 0.0
+    size: float = 0.0
+    errors: dict = field(default_factory=dict)
+
+    def error_of(self, df) -> float:
+        """Headline error of a reference table against the truth, plus the truth's error bar."""
+        rows = compare_tables(df, self.truth, self.early_window, rigid_df=self.rigid_df, size=self.size)
+        return headline(rows)[0] + self.ref_error
+
+
+def estimate(coarse, mid, fine, rigid_df, early_window: float, size: float = 0.0):
+    """Per-column (est, p_obs, asymptotic) of the finest of three tables at h, h/2, h/4."""
+    r1 = {r["column"]: r for r in compare_tables(coarse, mid, early_window, rigid_df=rigid_df, size=size)}
+    r2 = compare_tables(mid, fine, early_window, rigid_df=rigid_df, size=size)
+    out = {}
+    for r in r2:
+        c = r["column"]
+        d2 = r["flex_nrms"]
+        # both differences over the finest run's flexible excursion
+        d1 = r1[c]["flex_nrms"] * r1[c]["flex_scale"] / r["flex_scale"] if r["flex_scale"] > 0 else r1[c]["flex_nrms"]
+        if not (np.isfinite(d1) and np.isfinite(d2)):
+            out[c] = (float("inf"), float("nan"), False)
+            continue
+        if d2 == 0.0:
+            out[c] = (0.0, float("inf"), True)
+            continue
+        p_obs = float(np.log2(d1 / d2)) if d1 > 0 else float("-inf")
+        p = float(np.clip(p_obs, P_MIN, ORDER))
+        out[c] = (d2 / (2.0 ** p - 1.0), p_obs, bool(p_obs >= 1.0))
+    return out, r2
+
+
+def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=None,
+           target_ratio: float = TARGET_RATIO, progress=lambda m: None, size: float = 0.0) -> Refinement:
+    """Step refinement of the reference until its error bar is ``target_ratio`` of the fast
+    solver's error.
+
+    run_at(h) -> ReferenceRun (cached by the caller's runner); fast_error(truth_df) -> the fast
+    solver's headline error against a truth (None: refine only to three steps); start : the
+    coarsest step (default ``reference.step``, or ``solver.step / 4`` for "auto")."""
+    h0 = start if start is not None else (sc.reference.step if sc.reference.step != "auto"
+                                          else sc.solver.step / 4)
+    steps = [float(h0), h0 / 2, h0 / 4]
+    runs, log = [], []
+    for h in steps:
+        progress(f"reference at step {h:.4g} s (error bar by refinement)")
+        runs.append(run_at(h))
+        log.append({"step": runs[-1].step, "wall_s": runs[-1].wall_s,
+                    "cached": bool(runs[-1].counters.get("cached", False))})
+    hmin = sc.reference.min_step
+    while True:
+        truth = runs[-1].result.to_frame()
+        dfs = [r.result.to_frame() for r in runs[-3:]]
+        est, rows = estimate(*dfs, rigid_df, early_window, size)
+        meas = measured(rows, True) or measured(rows, False)
+        worst = max(meas, key=lambda r: est[r["column"]][0], default=None)
+        ref_error = est[worst["column"]][0] if worst is not None else 0.0
+        target = float("nan")
+        converged = True
+        if fast_error is not None:
+            target = target_ratio * fast_error(truth)
+            converged = ref_error <= target
+        if converged or fast_error is None:
+            break
+        h_next = runs[-1].step / 2
+        if h_next < hmin * (1 - 1e-9):
+            converged = False
+            break
+        progress(f"reference at step {h_next:.4g} s (error bar {ref_error:.3g} > target {target:.3g})")
+        runs.append(run_at(h_next))
+        steps.append(h_next)
+        log.append({"step": runs[-1].step, "wall_s": runs[-1].wall_s,
+                    "cached": bool(runs[-1].counters.get("cached", False))})
+    ref = Refinement(steps=[r.step for r in runs], runs=runs, truth=truth,
+                     est={c: v[0] for c, v in est.items()}, order={c: v[1] for c, v in est.items()},
+                     asymptotic={c: v[2] for c, v in est.items()}, ref_error=float(ref_error),
+                     ref_error_column=worst["column"] if worst is not None else "", target=target,
+                     converged=bool(converged), log=log, rigid_df=rigid_df, early_window=early_window,
+                     size=size)
+    for r, e in zip(runs, log):
+        ref.errors[r.step] = ref.error_of(r.result.to_frame()) if r is not runs[-1] else ref.ref_error
+        e["error"] = ref.errors[r.step]
+    return ref

@@ -1,0 +1,86 @@
+"""Is a run alive? Checks that make a diverged or truncated run a failure, not a data point.
+
+A comparison is only as good as its truth: a reference that blew up still produces finite
+numbers for a while, and a speedup computed from it is meaningless. ``check_run`` looks at one
+output table (fast solver or reference) and returns the causes that make it unusable, each a
+sentence naming the time, the channel and the physical reason:
+
+* **stopped early / wrong grid**: the table must cover ``[0, solver.duration]`` at
+  ``solver.step``;
+* **non-finite values**;
+* **elastic deflection beyond the linear model**: a sensor's elastic displacement
+  (``sensor.<b>.<s>.disp``) larger than ``DEFLECTION_LIMIT`` times its component's size. Both
+  codes model the structure by linear elasticity in a floating frame (constant stiffness, small
+  strain); a deflection of 10 % of the body means the run left that model, usually because it
+  diverged (a sampled loop gone unstable, a load far beyond the structure's strength);
+* **flexible rotation beyond small rotations**: the flexible part of an angle channel (the run
+  minus the rigid-only response) larger than ``FLEX_ROTATION_LIMIT`` rad. The method adds
+  flexible rotations as vectors (paper, "Multibody Structural Merge"); the reference's flexible
+  bodies are linear in their modal coordinates. Beyond 0.2 rad neither means anything.
+
+The component size is ``comparisons.metrics.component_size``: twice the largest distance of an
+interface or sensor point from the component's centre of mass (at least its radius of gyration).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .metrics import channel_of, component_size, quantity
+
+DEFLECTION_LIMIT = 0.1
+FLEX_ROTATION_LIMIT = 0.2
+
+
+def check_run(df, sc, system=None, rigid_df=None, label: str = "run") -> list[str]:
+    """Causes (sentences) that make the output table ``df`` of a run of ``sc`` unusable; empty
+    when it is alive. ``system`` (sadacs.system.System) gives component sizes for the
+    deflection check; ``rigid_df`` (the rigid-only response) enables the flexible-rotation one."""
+    causes = []
+    T, h = sc.solver.duration, sc.solver.step
+    t = df["t"].to_numpy()
+    n_expected = int(round(T / h)) + 1
+    if len(t) == 0 or t[-1] < T - 0.5 * h:
+        end = t[-1] if len(t) else 0.0
+        causes.append(f"{label} stopped early: its table ends at t = {end:.6g} s, the run lasts {T:g} s")
+        return causes
+    if len(t) != n_expected or abs(t[0]) > 1e-9 * h:
+        causes.append(f"{label}: its table has {len(t)} samples from t = {t[0]:.6g} s, expected "
+                      f"{n_expected} from 0 at solver.step = {h:g} s")
+    cols = [c for c in df.columns if c != "t"]
+    X = df[cols].to_numpy()
+    bad = ~np.isfinite(X)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        causes.append(f"{label}: non-finite value in {cols[j]} at t = {t[i]:.6g} s (the run diverged)")
+        return causes
+    if system is not None:
+        for ch in sorted({channel_of(c) for c in cols if ".disp." in c}):
+            p = ch.split(".")
+            b = system.body_index(p[1])
+            comp = system.comps[b]
+            if comp.rigid:
+                continue
+            D = df[[f"{ch}.{k}" for k in "xyz"]].to_numpy()
+            mag = np.linalg.norm(D, axis=1)
+            L = component_size(comp)
+            i = int(np.argmax(mag))
+            if mag[i] > DEFLECTION_LIMIT * L:
+                first = int(np.argmax(mag > DEFLECTION_LIMIT * L))
+                causes.append(
+                    f"{label}: {ch} reaches {mag[i]:.3g} m at t = {t[i]:.4g} s (above "
+                    f"{DEFLECTION_LIMIT:g} x the {L:.3g} m size of component '{comp.name}' from "
+                    f"t = {t[first]:.4g} s): far outside the linear elastic model; the run diverged "
+                    f"(a sampled loop gone unstable: see the control period solver.step and the "
+                    f"retained modes) or the loads are beyond small deflections")
+    if rigid_df is not None:
+        for c in cols:
+            if quantity(c) != "angle" or c not in rigid_df.columns or ".rigid" in c or ".attitude." in c:
+                continue
+            f = df[c].to_numpy() - np.interp(t, rigid_df["t"].to_numpy(), rigid_df[c].to_numpy())
+            i = int(np.argmax(np.abs(f)))
+            if abs(f[i]) > FLEX_ROTATION_LIMIT:
+                causes.append(f"{label}: the flexible part of {c} (the run minus the rigid-only "
+                              f"response) reaches {f[i]:.3g} rad at t = {t[i]:.4g} s, beyond "
+                              f"{FLEX_ROTATION_LIMIT:g} rad: not a small flexible rotation; the run "
+                              f"diverged or left the small-motion model")
+    return causes

@@ -1,0 +1,152 @@
+"""The measuring stick: flexible-part metrics, the noise floor, headlines, run health and the
+reference's error bar by step refinement, on signals whose answers are known in closed form."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparisons.convergence import estimate
+from comparisons.health import check_run
+from comparisons.metrics import compare_tables, headline, measured, no_signal
+
+T = np.linspace(0.0, 10.0, 1001)
+
+
+def frame(**cols):
+    df = pd.DataFrame(cols)
+    df.insert(0, "t", T)
+    return df
+
+
+def slew(t):
+    return 1.0 - np.cos(np.pi * t / 10.0)              # a 2 rad rigid slew
+
+
+def flex(t, amp=2e-3):
+    return amp * np.sin(2 * np.pi * 1.3 * t) * np.exp(-0.1 * t)
+
+
+def test_flexible_part_metrics_see_a_missing_flexible_solution():
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    truth = frame(**{"hinge.h.angle1": slew(T) + flex(T)})
+    no_flex = rigid.copy()
+    (r,) = compare_tables(no_flex, truth, 1.0, rigid_df=rigid)
+    f = flex(T)
+    S_f = np.max(np.abs(f - f[0]))
+    # the total metric hides it (normalised by the 2 rad slew) ...
+    assert r["nrms"] == pytest.approx(np.sqrt(np.mean(f ** 2)) / np.max(np.abs(truth["hinge.h.angle1"] - 0)), rel=1e-12)
+    assert r["nrms"] < 1e-3
+    # ... the flexible-part metric is the flexible motion itself: RMS(f) / max |f - f0|
+    assert r["flex_nrms"] == pytest.approx(np.sqrt(np.mean(f ** 2)) / S_f, rel=1e-12)
+    assert r["flex_nrms"] > 0.3 and r["flex_peak"] == pytest.approx(np.max(np.abs(f)) / S_f)
+    # a run with 1 % of the flexible part wrong scores 1 % of its own RMS ratio
+    good = frame(**{"hinge.h.angle1": slew(T) + 0.99 * f})
+    (g,) = compare_tables(good, truth, 1.0, rigid_df=rigid)
+    assert g["flex_nrms"] == pytest.approx(0.01 * r["flex_nrms"], rel=1e-9)
+
+
+def test_noise_floor_marks_rounding_channels_and_keeps_them_out_of_the_headline():
+    rigid = frame(**{"hinge.h.angle1": slew(T), "sensor.b.s.disp.x": 0 * T, "sensor.b.s.disp.y": 0 * T,
+                     "sensor.b.s.disp.z": 0 * T, "sensor.c.s.disp.x": 0 * T, "sensor.c.s.disp.y": 0 * T,
+                     "sensor.c.s.disp.z": 0 * T})
+    truth = rigid.copy()
+    truth["hinge.h.angle1"] += flex(T)
+    truth["sensor.b.s.disp.z"] = flex(T, 0.01)          # a real 1 cm tip deflection
+    truth["sensor.c.s.disp.y"] = flex(T, 3e-12)         # rounding noise of another sensor
+    run = truth.copy()
+    run["hinge.h.angle1"] = slew(T) + 0.95 * flex(T)
+    run["sensor.b.s.disp.z"] = 0.98 * flex(T, 0.01)
+    run["sensor.c.s.disp.y"] = -flex(T, 3e-12)          # 200 % "error" on noise
+    rows = compare_tables(run, truth, 1.0, rigid_df=rigid, size=3.0)
+    by = {r["column"]: r for r in rows}
+    assert by["sensor.c.s.disp.y"]["flex_nrms"] > 0.5
+    assert not by["sensor.c.s.disp.y"]["flex_signal"] and not by["sensor.c.s.disp.y"]["signal"]
+    assert by["sensor.b.s.disp.z"]["flex_signal"] and by["hinge.h.angle1"]["flex_signal"]
+    value, col, metric = headline(rows)
+    assert col == "hinge.h.angle1" and metric == "flex_nrms"
+    assert value == pytest.approx(by["hinge.h.angle1"]["flex_nrms"])
+    assert "sensor.c.s.disp.y" in no_signal(rows)
+    assert all(r["column"] != "sensor.c.s.disp.y" for r in measured(rows))
+    # without the scene size, the 1 cm deflection sets the length scale: noise still below 1e-6 of it
+    assert not {r["column"]: r for r in compare_tables(run, truth, 1.0, rigid_df=rigid)}["sensor.c.s.disp.y"]["signal"]
+
+
+def test_body_channels_and_rigid_columns_have_no_flexible_part_to_compare():
+    rigid = frame(**{"body.b.rate.x": 0 * T + 0.1, "body.b.rate.y": 0 * T, "body.b.rate.z": 0 * T,
+                     "hinge.h.rigid1": slew(T)})
+    truth = rigid.copy()
+    truth["body.b.rate.y"] = flex(T, 1e-3)
+    truth["hinge.h.rigid1"] = slew(T) + flex(T)          # the reference writes the total there
+    rows = {r["column"]: r for r in compare_tables(rigid, truth, 1.0, rigid_df=rigid)}
+    assert not rows["body.b.rate.y"]["flex_signal"] and rows["body.b.rate.y"]["signal"]
+    assert not rows["hinge.h.rigid1"]["comparable"]
+    assert headline(list(rows.values()))[1] == "body.b.rate.y"     # total nrms, the rigid scene fallback
+    assert headline(list(rows.values()))[2] == "nrms"
+
+
+def test_richardson_error_bar_of_a_second_order_sequence():
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    exact = slew(T) + flex(T)
+    g = np.cos(3.0 * T)                                    # the leading error term's shape
+    h = 1e-3
+
+    def run(k):
+        return frame(**{"hinge.h.angle1": exact + 50.0 * (h / 2 ** k) ** 2 * g * 1e-3})
+    est, rows = estimate(run(0), run(1), run(2), rigid, 1.0)
+    e_true = compare_tables(run(2), frame(**{"hinge.h.angle1": exact}), 1.0, rigid_df=rigid)[0]["flex_nrms"]
+    e, p, asym = est["hinge.h.angle1"]
+    assert p == pytest.approx(2.0, abs=1e-9) and asym
+    assert e == pytest.approx(e_true, rel=1e-6)
+    # a first-order sequence is caught as first order, and its bar is not shrunk by a clamp
+    est1, _ = estimate(*[frame(**{"hinge.h.angle1": exact + 1e-4 * (h / 2 ** k) * 1e3 * g}) for k in range(3)],
+                       rigid, 1.0)
+    assert est1["hinge.h.angle1"][1] == pytest.approx(1.0, abs=1e-9)
+    # a sequence that does not converge gets the conservative bar and is flagged
+    rng = np.random.default_rng(0)
+    est2, _ = estimate(*[frame(**{"hinge.h.angle1": exact + 1e-4 * rng.standard_normal(len(T))}) for _ in range(3)],
+                       rigid, 1.0)
+    assert not est2["hinge.h.angle1"][2]
+
+
+class _Comp:
+    def __init__(self, rigid=False):
+        self.rigid = rigid
+        self.name = "plate"
+        self.interface_points = np.array([[0.0, 0, 0]])
+        self.sensor_points = np.array([[2.0, 0, 0]])
+        self.com = np.array([1.0, 0, 0])
+        self.inertia = np.diag([0.1, 7.0, 7.0])
+        self.mass = 20.0
+
+
+class _System:
+    comps = (_Comp(True), _Comp())
+
+    def body_index(self, name):
+        return {"hub": 0, "panel": 1}[name]
+
+
+class _Sc:
+    class solver:
+        duration = 10.0
+        step = 0.01
+
+
+def test_health_checks_name_time_channel_and_cause():
+    ok = frame(**{"sensor.panel.tip.disp.x": 0 * T, "sensor.panel.tip.disp.y": 0 * T,
+                  "sensor.panel.tip.disp.z": flex(T, 0.01)})
+    assert check_run(ok, _Sc, _System()) == []
+    blown = ok.copy()
+    blown["sensor.panel.tip.disp.z"] = 1e-3 * np.exp(T)          # 22 m at 10 s on a 2 m plate
+    (cause,) = check_run(blown, _Sc, _System(), label="reference")
+    assert "sensor.panel.tip.disp" in cause and "2 m size of component 'plate'" in cause and "diverged" in cause
+    assert "from t = 5.3" in cause
+    short = ok.iloc[:500]
+    assert "stopped early" in check_run(short, _Sc, _System())[0]
+    nan = ok.copy()
+    nan.loc[700, "sensor.panel.tip.disp.z"] = np.nan
+    assert "non-finite value in sensor.panel.tip.disp.z at t = 7" in check_run(nan, _Sc, _System())[0]
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    spun = frame(**{"hinge.h.angle1": slew(T) + 0.5 * np.sin(T)})
+    assert "not a small flexible rotation" in check_run(spun, _Sc, None, rigid)[0]

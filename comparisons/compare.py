@@ -1,23 +1,34 @@
-"""DISCOS-style comparison of one scenario: sadacs against the high-fidelity reference.
+"""DISCOS-style comparison of one scenario: sadacs against a converged high-fidelity reference.
 
-``compare_scenario(path, out_dir)`` runs
+``compare_scenario(path, out_dir)``:
 
-* the fast solver at the scenario's settings (repeated, median wall time, setup and loop apart);
-* the ablations of the paper's discussion: residual correction (eq 23) off, half the retained
-  modes, no mode updates;
-* the Exudyn reference at its step (``reference.step``, or ``"auto"``: halved until the outputs
-  change less than ``reference.tolerance``), cached by scene hash and settings;
-* for the matched-accuracy speedup, the reference at coarser steps (2x, 4x, ...) until its own
-  error against the converged reference exceeds the fast solver's;
+1. the rigid-only response of the scene (the rigid tree alone, same loads and controllers): the
+   baseline of every flexible-part metric (comparisons/metrics.py);
+2. the fast solver, timed cold (empty reduction cache: all set-up included) and warm (cache
+   filled), median of ``repeats`` runs each with the spread;
+3. the Exudyn reference refined (comparisons/convergence.py) until its own estimated error on
+   the headline metric is at most a tenth of the fast solver's, or ``reference.min_step`` is
+   reached, which the report then says plainly. The finest run is the truth; the production
+   reference is the coarsest refinement step whose error (against the truth, plus the truth's
+   error bar) is within that tenth;
+4. every run checked alive (comparisons/health.py): a run that diverged, stopped early or left
+   the small-motion models makes the report FAILED with the cause, and no speedup is computed;
+5. the ablations of the paper's discussion: flexible part off (the rigid tree alone), eq 23 off
+   (where modes are truncated), half the retained modes, no mode updates (where there are any);
+6. the matched-accuracy reference: the step whose error against the truth is closest to, and
+   not above, the fast solver's, searched from the production step in both directions;
+7. the reference timed like the fast solver (cold: Exudyn's component modes computed afresh;
+   warm: reused), median of ``repeats`` runs, never from the result cache;
 
-and writes ``table.csv`` / ``table.md`` (metrics per run and column), ``speedup.csv`` /
-``speedup.md``, overlay and error figures (``fig_*.png``) and ``report.md`` to ``out_dir``.
+and writes ``table.csv`` / ``table.md``, ``reference.csv``, ``speedup.csv`` / ``speedup.md``,
+figures ``fig_*.png`` and ``report.md`` to ``out_dir``.
 """
 from __future__ import annotations
 
 import json
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,23 +36,51 @@ import numpy as np
 from sadacs.scenario import Scenario, load_scenario
 from sadacs.simulate import SimulationResult, Simulator
 
-from .metrics import METRICS, compare_tables
+from .health import check_run
+from .metrics import (FLEX_METRICS, METRICS, NOISE_FLOOR_REL, UNITS, compare_tables, flexible_part_defined, headline,
+                      measured, no_signal, quantity, scene_size)
+
+
+class ComparisonFailed(RuntimeError):
+    """A run of the comparison diverged, stopped early or left its physics (``causes``)."""
+
+    def __init__(self, causes: list[str]):
+        super().__init__("; ".join(causes))
+        self.causes = causes
 
 
 @dataclass
 class Run:
+    """result : the (last warm) run's table; setup_s, loop_s : medians of the warm runs (s);
+    timing : {"cold": [s, ...], "warm": [s, ...]} total wall times of every timed run."""
     label: str
     result: SimulationResult
     setup_s: float
     loop_s: float
+    timing: dict = field(default_factory=dict)
 
     @property
     def wall_s(self) -> float:
         return self.setup_s + self.loop_s
 
 
-def run_fast(sc: Scenario, label="sadacs", repeats: int = 3, cache_dir=None, **kw) -> Run:
-    """Median of ``repeats`` runs (setup with the reduction cache warm, loop)."""
+def _spread(x) -> dict:
+    x = np.asarray(x, float)
+    return {"median": float(np.median(x)), "min": float(x.min()), "max": float(x.max()), "n": int(len(x))}
+
+
+def run_fast(sc: Scenario, label="sadacs", repeats: int = 3, cache_dir=None, cold: bool = False,
+             **kw) -> Run:
+    """The fast solver, ``repeats`` warm runs (reduction cache as given, filled by a first untimed
+    run when ``cold``); with ``cold``, also ``repeats`` cold runs, each with an empty temporary
+    reduction cache (FE assembly and Craig-Bampton reduction included)."""
+    timing = {"cold": [], "warm": []}
+    if cold:
+        for _ in range(max(1, repeats)):
+            with tempfile.TemporaryDirectory(prefix="sadacs-cold-") as tmp:
+                t0 = time.perf_counter()
+                Simulator(sc, tmp, **kw).run(progress=False)
+                timing["cold"].append(time.perf_counter() - t0)
     setups, loops, res = [], [], None
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
@@ -51,23 +90,39 @@ def run_fast(sc: Scenario, label="sadacs", repeats: int = 3, cache_dir=None, **k
         t2 = time.perf_counter()
         setups.append(t1 - t0)
         loops.append(t2 - t1)
-    return Run(label, res, float(np.median(setups)), float(np.median(loops)))
+        timing["warm"].append(t2 - t0)
+    return Run(label, res, float(np.median(setups)), float(np.median(loops)), timing)
 
 
-def ablations(sc: Scenario, fast: Run):
-    """(label, scenario, simulator keywords) of the ablation runs."""
-    out = [("no residual (eq 23 off)", sc, {"residual": False})]
-    retained = _retained(sc)
+def rigid_response(sc: Scenario, cache_dir=None):
+    """The scene's rigid-only response (the rigid tree alone, same loads and controllers), as a
+    table: the baseline of the flexible-part metrics."""
+    return Simulator(sc, cache_dir, flexible=False).run(progress=False).to_frame()
+
+
+def _retained(sc: Scenario, cache_dir=None) -> tuple[int, int]:
+    """(retained, flexible system modes in total) at the initial configuration."""
+    sim = Simulator(sc, cache_dir)
+    if sim.fb is None:
+        return 0, 0
+    return sim.fb.r, sim.fb.modes.Z.shape[1]
+
+
+def ablations(sc: Scenario, fast: Run, cache_dir=None):
+    """(label, simulator keywords) of the ablation runs that change the physics of this scene:
+    the flexible part off (any flexible scene); eq 23 off where modes are truncated; half the
+    retained modes where more than one is retained; no mode updates where the run updates."""
+    retained, total = _retained(sc, cache_dir)
+    if total == 0:
+        return []
+    out = [("flexible part off (rigid tree only)", {"flexible": False})]
+    if sc.solver.residual and retained < total:
+        out.append(("no residual (eq 23 off)", {"residual": False}))
     if retained > 1:
-        out.append((f"half the modes ({retained // 2} of {retained})", sc, {"retained": retained // 2}))
+        out.append((f"half the modes ({retained // 2} of {retained})", {"retained": retained // 2}))
     if fast.result.counters.get("mode_updates", 0) > 0:
-        out.append(("no mode updates", sc, {"mode_updates": False}))
+        out.append(("no mode updates", {"mode_updates": False}))
     return out
-
-
-def _retained(sc: Scenario) -> int:
-    sim = Simulator(sc)
-    return sim.fb.r if sim.fb is not None else 0
 
 
 def early_window(sc: Scenario) -> float:
@@ -85,80 +140,204 @@ def early_window(sc: Scenario) -> float:
 
 
 def accuracy(rows: list[dict]) -> float:
-    """One number per run: the largest nrms over its columns."""
-    vals = [r["nrms"] for r in rows if np.isfinite(r["nrms"])]
-    return float(max(vals)) if vals else 0.0
+    """One number per run: its headline error (comparisons.metrics.headline)."""
+    return headline(rows)[0]
+
+
+def _reference_runner(sc, cache_dir, failures: list):
+    from reference.exudyn_run import run_reference
+
+    def run_at(h):
+        try:
+            r = run_reference(sc, step=h, cache_dir=cache_dir, progress=False)
+        except RuntimeError as e:
+            failures.append(f"reference at step {h:.4g} s failed: {e}")
+            raise ComparisonFailed(failures) from None
+        return r
+    return run_at
+
+
+def _time_reference(sc, step, repeats, cache_dir_warm):
+    """Cold and warm wall times (s) of the reference at ``step``, never from the result cache:
+    Exudyn's build (its HCB on the same FE matrices) plus the integration. Cold: component modes
+    computed afresh; warm: reused across runs."""
+    from reference.exudyn_run import run_reference
+    out = {"cold": [], "warm": []}
+    for _ in range(max(1, repeats)):
+        r = run_reference(sc, step=step, cache_dir=cache_dir_warm, use_cache=False)
+        out["cold"].append(r.counters["wall_s"])
+    modes: dict = {}
+    run_reference(sc, step=step, cache_dir=cache_dir_warm, use_cache=False, modes_cache=modes)
+    for _ in range(max(1, repeats)):
+        r = run_reference(sc, step=step, cache_dir=cache_dir_warm, use_cache=False, modes_cache=modes)
+        out["warm"].append(r.counters["wall_s"])
+    return out
+
+
+def _matched_step(sc, refi, run_at, E: float, progress) -> tuple[float, float]:
+    """The reference step whose error against the truth (plus its bar) is the largest not above
+    the fast solver's headline error E, searched from the production step in both directions
+    (coarser while the error stays below E, up to solver.step; finer until it is, down to the
+    truth's step). Returns (step, error)."""
+    errors = dict(refi.errors)
+
+    def err(h):
+        """(the step the reference really takes for a request h, its error)."""
+        for s, e in errors.items():
+            if abs(s - h) <= 1e-9 * h:
+                return s, e
+        progress(f"reference at step {h:.4g} s (matched accuracy)")
+        r = run_at(h)
+        errors[r.step] = refi.error_of(r.result.to_frame())
+        return r.step, errors[r.step]
+
+    s, e = err(refi.production_step)
+    if e <= E:
+        while s * 2 <= sc.solver.step * (1 + 1e-9):
+            s2, e2 = err(s * 2)
+            if e2 > E or s2 <= s:
+                break
+            s, e = s2, e2
+    else:
+        while e > E and s / 2 >= refi.steps[-1] * (1 - 1e-9):
+            s, e = err(s / 2)
+    return s, e
 
 
 def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: int = 3,
                      matched: bool = True, cache_dir=None, progress=print) -> dict:
-    from reference.exudyn_run import run_reference   # the high-fidelity side
-
+    """Run the comparison and write the report; returns the summary (``summary["failed"]``: the
+    causes, empty when every run is alive)."""
     sc = load_scenario(path, overrides, variant)
     out_dir = Path(out_dir or Path("reports") / sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     ew = early_window(sc)
+    failures: list[str] = []
+    try:
+        return _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures)
+    except ComparisonFailed as e:
+        return write_failed(sc, out_dir, e.causes)
 
-    progress(f"[{sc.name}] fast solver x{repeats}")
-    fast = run_fast(sc, repeats=repeats, cache_dir=cache_dir)
-    progress(f"[{sc.name}] reference (step {sc.reference.step})")
-    ref = run_reference(sc, progress=False)
-    ref_df = ref.result.to_frame()
+
+def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -> dict:
+    progress(f"[{sc.name}] rigid-only response (baseline of the flexible parts)")
+    rigid_df = rigid_response(sc, cache_dir)
+    progress(f"[{sc.name}] fast solver, cold and warm x{repeats}")
+    try:
+        fast = run_fast(sc, repeats=repeats, cache_dir=cache_dir, cold=True)
+    except RuntimeError as e:
+        raise ComparisonFailed([f"sadacs failed: {e}"]) from None
     fast_df = fast.result.to_frame()
-    rows = []
-    for m in compare_tables(fast_df, ref_df, ew):
-        rows.append({"run": "sadacs", **m})
-    acc = accuracy([r for r in rows if r["run"] == "sadacs"])
-    truth_df = None
-    if any(c.command.kind == "spin_up" for c in sc.controllers):
-        # the case the method is known to get wrong: a geometrically exact beam is the truth,
-        # and both the fast solver and the constant-stiffness FFRF reference are measured on it
-        from reference.beam_truth import spin_up_truth_for
-        progress(f"[{sc.name}] geometrically exact truth")
-        truth_df = spin_up_truth_for(sc)
-        cols = [c for c in truth_df.columns if c != "t" and c in fast_df.columns]
-        for label, df in (("sadacs vs geometrically exact", fast_df), ("FFRF reference vs geometrically exact", ref_df)):
-            for m in compare_tables(df, truth_df, ew, columns=cols):
-                rows.append({"run": label, **m})
-    abl_runs = []
-    for label, s2, kw in ablations(sc, fast):
-        progress(f"[{sc.name}] ablation: {label}")
-        r2 = run_fast(s2, label, repeats=1, cache_dir=cache_dir, **kw)
-        abl_runs.append(r2)
-        for m in compare_tables(r2.result.to_frame(), ref_df, ew):
-            rows.append({"run": label, **m})
+    system = Simulator(sc, cache_dir, flexible=False).system
+    size = scene_size(system)
+    failures += check_run(fast_df, sc, system, rigid_df, "sadacs")
+    if failures:
+        raise ComparisonFailed(failures)
 
-    speed = [{"kind": "production", "reference_step": ref.step, "reference_wall_s": ref.wall_s,
-              "sadacs_setup_s": fast.setup_s, "sadacs_loop_s": fast.loop_s,
-              "speedup_total": ref.wall_s / fast.wall_s, "speedup_loop": ref.wall_s / fast.loop_s,
-              "reference_error": 0.0, "sadacs_error": acc}]
-    if matched:
-        step = ref.step
-        best = None
-        for k in range(1, 7):
-            s = step * 2 ** k
-            if s >= sc.solver.step * 1.0001:
-                break
-            progress(f"[{sc.name}] reference at {s:g} for the matched-accuracy speedup")
-            rk = run_reference(sc, step=s, progress=False)
-            err = accuracy(compare_tables(rk.result.to_frame(), ref_df, ew))
-            if err <= acc:
-                best = (s, rk.wall_s, err)
-            else:
-                break
-        if best is not None:
-            speed.append({"kind": "matched accuracy", "reference_step": best[0], "reference_wall_s": best[1],
-                          "sadacs_setup_s": fast.setup_s, "sadacs_loop_s": fast.loop_s,
-                          "speedup_total": best[1] / fast.wall_s, "speedup_loop": best[1] / fast.loop_s,
-                          "reference_error": best[2], "sadacs_error": acc})
-        else:
-            speed.append({"kind": "matched accuracy", "reference_step": ref.step, "reference_wall_s": ref.wall_s,
-                          "sadacs_setup_s": fast.setup_s, "sadacs_loop_s": fast.loop_s,
-                          "speedup_total": ref.wall_s / fast.wall_s, "speedup_loop": ref.wall_s / fast.loop_s,
-                          "reference_error": 0.0, "sadacs_error": acc,
-                          "note": "no coarser reference step reached the fast solver's error"})
-    summary = write_report(sc, out_dir, rows, speed, fast, ref, ref_df, abl_runs, ew, truth_df)
+    spin = any(c.command.kind == "spin_up" for c in sc.controllers)
+    run_at = _reference_runner(sc, cache_dir, failures)
+    notes = []
+    if spin:
+        # the case the method is known to get wrong: a geometrically exact beam is the truth;
+        # the constant-stiffness FFRF reference is measured on it too (and is expected to fail)
+        refi, ref_df, truth_rows = _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size)
+    else:
+        def fast_error(truth):
+            return headline(compare_tables(fast_df, truth, ew, rigid_df=rigid_df, size=size))[0]
+
+        def checked(h):
+            r = run_at(h)
+            causes = check_run(r.result.to_frame(), sc, system, rigid_df, f"reference at step {r.step:.4g} s")
+            if causes:
+                raise ComparisonFailed(failures + causes)
+            return r
+
+        refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size)
+        ref_df = refi.truth
+        truth_rows = []
+    rows = [{"run": "sadacs", **m, "ref_error": refi.est.get(m["column"], float("nan"))}
+            for m in compare_tables(fast_df, ref_df, ew, rigid_df=rigid_df, size=size)]
+    rows += truth_rows
+    E, E_col, E_metric = headline([r for r in rows if r["run"] == "sadacs"])
+
+    abl_runs = []
+    for label, kw in ablations(sc, fast, cache_dir):
+        progress(f"[{sc.name}] ablation: {label}")
+        r2 = run_fast(sc, label, repeats=1, cache_dir=cache_dir, **kw)
+        abl_runs.append(r2)
+        for m in compare_tables(r2.result.to_frame(), ref_df, ew, rigid_df=rigid_df, size=size):
+            rows.append({"run": label, **m, "ref_error": refi.est.get(m["column"], float("nan"))})
+
+    speed = []
+    if not spin:
+        with tempfile.TemporaryDirectory(prefix="sadacs-ref-timing-") as tmp:
+            progress(f"[{sc.name}] timing the production reference (step {refi.production_step:.4g} s)")
+            t_prod = _time_reference(sc, refi.production_step, repeats, tmp)
+            speed.append(_speed_row("production", refi.production_step, refi.errors_at(refi.production_step),
+                                    E, fast, t_prod, refi.converged))
+            if matched:
+                s, e = _matched_step(sc, refi, run_at, E, progress)
+                progress(f"[{sc.name}] timing the matched-accuracy reference (step {s:.4g} s)")
+                t_m = t_prod if abs(s - refi.production_step) <= 1e-12 * s else _time_reference(sc, s, repeats, tmp)
+                speed.append(_speed_row("matched accuracy", s, e, E, fast, t_m, refi.converged))
+    summary = write_report(sc, out_dir, rows, speed, fast, refi, ref_df, rigid_df, abl_runs, ew, (E, E_col, E_metric),
+                           notes)
     return summary
+
+
+def _refinement(sc, run_at, rigid_df, ew, fast_error, progress, size):
+    from .convergence import refine
+    refi = refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size)
+    ok = [s for s in refi.steps if refi.errors[s] <= (refi.target if refi.converged else refi.ref_error)]
+    refi.production_step = max(ok) if ok else refi.steps[-1]
+    refi.errors_at = lambda s: refi.errors.get(s, float("nan"))
+    return refi
+
+
+def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size):
+    """Truth of a spin-up scene: the geometrically exact beam; its error bar from halving its step.
+    The FFRF reference is run once and measured on it (its failure is the expected result)."""
+    from types import SimpleNamespace
+
+    from reference.beam_truth import spin_up_truth_for
+    progress(f"[{sc.name}] geometrically exact truth (steps 2e-3 and 1e-3)")
+    t1 = spin_up_truth_for(sc, step=2e-3)
+    t2 = spin_up_truth_for(sc, step=1e-3)
+    cols = [c for c in t2.columns if c != "t"]
+    d = compare_tables(t1, t2, ew, columns=cols, rigid_df=rigid_df, size=size)
+    est = {r["column"]: r["flex_nrms"] / 3.0 for r in d}     # second order in time
+    rows = []
+    ffrf = None
+    try:
+        ffrf = run_at(sc.reference.step if sc.reference.step != "auto" else sc.solver.step / 4)
+    except ComparisonFailed as e:
+        notes.append(f"FFRF reference: {e.causes[-1]}")
+    if ffrf is not None:
+        fdf = ffrf.result.to_frame()
+        causes = check_run(fdf, sc, system, rigid_df, "FFRF reference")
+        notes += [f"{c} (expected: a constant-stiffness floating frame has no geometric stiffening)"
+                  for c in causes]
+        for m in compare_tables(fdf, t2, ew, columns=[c for c in cols if c in fdf.columns], rigid_df=rigid_df, size=size):
+            rows.append({"run": "FFRF reference vs geometrically exact", **m, "ref_error": est.get(m["column"])})
+    refi = SimpleNamespace(truth=t2, est=est, ref_error=max(est.values(), default=0.0),
+                           ref_error_column=max(est, key=est.get) if est else "", converged=True,
+                           target=float("nan"), steps=[1e-3], log=[{"step": 1e-3, "truth": "geometrically exact beam"}],
+                           production_step=None, errors={}, asymptotic={}, order={})
+    return refi, t2, rows
+
+
+def _speed_row(kind, step, ref_err, E, fast: Run, t_ref: dict, converged: bool) -> dict:
+    rc, rw = _spread(t_ref["cold"]), _spread(t_ref["warm"])
+    fc, fw = _spread(fast.timing["cold"]), _spread(fast.timing["warm"])
+    return {"kind": kind, "reference_step": step, "reference_error": ref_err, "sadacs_error": E,
+            "reference_converged": converged,
+            "reference_cold_s": rc["median"], "reference_cold_range": f"{rc['min']:.3g}-{rc['max']:.3g}",
+            "reference_warm_s": rw["median"], "reference_warm_range": f"{rw['min']:.3g}-{rw['max']:.3g}",
+            "sadacs_cold_s": fc["median"], "sadacs_cold_range": f"{fc['min']:.3g}-{fc['max']:.3g}",
+            "sadacs_warm_s": fw["median"], "sadacs_warm_range": f"{fw['min']:.3g}-{fw['max']:.3g}",
+            "sadacs_setup_s": fast.setup_s, "sadacs_loop_s": fast.loop_s,
+            "speedup_cold": rc["median"] / fc["median"], "speedup_warm": rw["median"] / fw["median"],
+            "repeats": rc["n"]}
 
 
 def _md_table(df) -> str:
@@ -173,84 +352,137 @@ def _md_table(df) -> str:
     return "\n".join(out)
 
 
-def write_report(sc, out_dir: Path, rows, speed, fast: Run, ref, ref_df, abl_runs, ew, truth_df=None) -> dict:
+def write_failed(sc, out_dir: Path, causes: list[str]) -> dict:
+    """A report headed FAILED with the causes; no speedup."""
+    lines = [f"# FAILED: {sc.name}", "", "The comparison did not produce a measurement: a run it needs "
+             "diverged, stopped early or left its physics. No error or speedup is reported.", "",
+             "## Causes", ""] + [f"- {c}" for c in causes] + ["", "Generated by `sadacs compare`; do not edit."]
+    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
+    for stale in ("table.csv", "table.md", "speedup.csv", "speedup.md", "reference.csv"):
+        (out_dir / stale).unlink(missing_ok=True)
+    for f in out_dir.glob("fig_*.png"):
+        f.unlink()
+    summary = {"scenario": sc.name, "failed": causes, "speed": [], "headline": None}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    return summary
+
+
+def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_df, abl_runs, ew, head,
+                 notes=()) -> dict:
     import pandas as pd
 
-    table = pd.DataFrame(rows)[["run", "column", *METRICS, "scale"]]
+    E, E_col, E_metric = head
+    table = pd.DataFrame(rows)
+    table["signal"] = table["signal"].map(lambda v: "yes" if v else "no signal")
+    table["flex_signal"] = [("yes" if v else "no signal") if flexible_part_defined(c) else "total only"
+                            for c, v in zip(table["column"], table["flex_signal"])]
+    table = table[["run", "column", "flex_signal", *FLEX_METRICS, "ref_error", "signal", *METRICS,
+                   "flex_scale", "scale", "comparable"]]
     table.to_csv(out_dir / "table.csv", index=False, float_format="%.6g")
     sp = pd.DataFrame(speed)
-    sp.to_csv(out_dir / "speedup.csv", index=False, float_format="%.6g")
-    figs = _figures(sc, out_dir, fast, ref_df, abl_runs, truth_df)
-    figs += _early_figure(sc, out_dir, fast, ref_df, abl_runs, ew)
-    (out_dir / "table.md").write_text(_md_table(table) + "\n")
-    (out_dir / "speedup.md").write_text(_md_table(sp) + "\n")
+    if len(sp):
+        sp.to_csv(out_dir / "speedup.csv", index=False, float_format="%.6g")
+    else:
+        (out_dir / "speedup.csv").unlink(missing_ok=True)
+    reflog = pd.DataFrame(refi.log)
+    reflog.to_csv(out_dir / "reference.csv", index=False, float_format="%.6g")
+    sad_rows = [r for r in rows if r["run"] == "sadacs"]
+    silent = no_signal(sad_rows)
+    figs = _figures(sc, out_dir, fast, ref_df, rigid_df, abl_runs, sad_rows)
+    figs += _early_figure(sc, out_dir, fast, ref_df, rigid_df, abl_runs, ew, sad_rows)
+    shown = table[(table["comparable"]) & (table["signal"] == "yes")].drop(columns=["comparable"])
+    (out_dir / "table.md").write_text(_md_table(shown) + "\n")
+    if len(sp):
+        (out_dir / "speedup.md").write_text(_md_table(sp) + "\n")
     c = fast.result.counters
-    extremes = ""
-    if truth_df is not None:
-        tip = "sensor.beam.tip.disp.y"
-        ext = {"sadacs": float(fast.result.to_frame()[tip].min()), "FFRF reference": float(ref_df[tip].min()),
-               "geometrically exact": float(truth_df[tip].min())}
-        extremes = ("Minimum tip deflection (m): " + ", ".join(f"{k} {v:.4g}" for k, v in ext.items())
-                    + ". The fast solver has no Omega^2 terms at all (the 'drop all Omega^2 terms' value);"
-                    " the FFRF reference keeps the centrifugal softening but has no geometric stiffening,"
-                    " so it diverges once W exceeds the first clamped frequency (3.80 rad/s).\n")
-        summary_extremes = ext
-    lines = [f"# {sc.name}: sadacs against the reference", "", sc.description.strip(), "", extremes,
+    conv = ("converged: its estimated error is at most a tenth of sadacs' headline error"
+            if refi.converged else
+            f"NOT converged to a tenth of sadacs' error: refinement stopped at reference.min_step = "
+            f"{sc.reference.min_step:g} s with an estimated error of {refi.ref_error:.3g}")
+    lines = [f"# {sc.name}: sadacs against the reference", "", sc.description.strip(), "",
              "Generated by `sadacs compare`; do not edit.", "",
-             "## Errors", "",
-             "Metrics (comparisons/metrics.py): normalised by the reference's excursion "
-             f"max|b - b(0)|; early window [0, {ew:g}] s; envelope window 0.5 s.", "",
-             _md_table(table), "",
-             "## Speed", "",
-             f"sadacs: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
-             f"eigensolutions, {c['mode_updates']} mode updates (median of repeated runs; setup with a "
-             f"warm reduction cache). Reference: step {ref.step:g} s, {ref.counters.get('steps', '?')} steps.", "",
-             _md_table(sp), "", "## Figures", ""]
-    lines += [f"![{f.stem}]({f.name})" for f in figs]
+             "## Headline", "",
+             f"Worst flexible-part error of sadacs: **{E:.3g}** ({E_metric}, `{E_col}`), against a "
+             f"reference with an estimated error of **{refi.ref_error:.3g}** (`{refi.ref_error_column}`); "
+             f"the reference is {conv}.", ""]
+    lines += [f"- {n}" for n in notes]
+    lines += ["", "## Errors", "",
+              "Flexible-part metrics (comparisons/metrics.py): the difference to the truth normalised by the "
+              "truth's flexible excursion (its motion minus the scene's rigid-only response). `ref_error` is the "
+              "truth's own estimated error in the same units (step refinement). Total-motion metrics are "
+              f"normalised by the truth's total excursion. Early window [0, {ew:g}] s; envelope window 0.5 s. "
+              f"Noise floor: {NOISE_FLOOR_REL:g} x the scene's scale of each quantity. The table lists the "
+              "columns with signal (`flex_signal`: 'total only' for `body.*`, the rigid motion in sadacs); "
+              "`table.csv` has every column.", "",
+              _md_table(shown), ""]
+    if silent:
+        lines += ["No signal (below the noise floor; left out of headlines, gates, matched accuracy and figures): "
+                  + ", ".join(f"`{s}`" for s in silent), ""]
+    lines += ["## Reference convergence", "", _md_table(reflog), ""]
+    if len(sp):
+        lines += ["## Speed", "",
+                  f"sadacs: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
+                  f"eigensolutions, {c['mode_updates']} mode updates. Both codes timed the same way, median of "
+                  f"{sp['repeats'].iloc[0]} runs with the range: cold (sadacs: empty reduction cache, FE assembly "
+                  "and reduction included; reference: Exudyn's component modes computed afresh) and warm (caches "
+                  "filled). Reference times are Exudyn's build and integration, never a cached result.", "",
+                  _md_table(sp), ""]
+    lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     if fast.result.updates:
         lines += ["", "## Mode updates", "",
                   _md_table(pd.DataFrame(fast.result.updates)[["time", "hinge", "axis", "angle_change_deg",
                                                                "energy_before", "energy_after", "residual_disp"]])]
     (out_dir / "report.md").write_text("\n".join(lines) + "\n")
-    summary = {"scenario": sc.name, "accuracy_nrms_max": accuracy([r for r in rows if r["run"] == "sadacs"]),
-               "speed": speed, "counters": c}
-    if truth_df is not None:
-        summary["min_tip_deflection"] = summary_extremes
+    summary = {"scenario": sc.name, "failed": [],
+               "headline": {"value": E, "column": E_col, "metric": E_metric},
+               "reference": {"truth_step": refi.steps[-1], "error": refi.ref_error,
+                             "error_column": refi.ref_error_column, "converged": refi.converged,
+                             "target": refi.target, "production_step": refi.production_step},
+               "no_signal": silent, "speed": speed, "counters": c, "notes": list(notes)}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
 
 
-def _early_figure(sc, out_dir: Path, fast: Run, ref_df, abl_runs, ew: float) -> list[Path]:
-    """The paper's fig. 6: the early flexible response enlarged, sadacs and the reference drawn
-    apart by an offset so the flexible oscillations can be compared, and the run without the
-    residual correction (eq 23) beside them. One panel per component of the sensor rotation
-    channels (or of every channel when there is none)."""
+def _label(column: str) -> str:
+    return f"{column.split('.', 1)[1]} ({UNITS[quantity(column)]})"
+
+
+def _early_figure(sc, out_dir: Path, fast: Run, ref_df, rigid_df, abl_runs, ew: float, rows) -> list[Path]:
+    """The paper's fig. 6: the early *flexible* response enlarged (each code's motion minus the
+    rigid-only response), sadacs and the reference drawn apart by an offset so the flexible
+    oscillations can be compared, and the run without the residual correction (eq 23) beside them.
+    One panel per component with flexible signal of the sensor rotation channels (or of every
+    channel when there is none)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     df = fast.result.to_frame()
-    rot = [c for c in df.columns if ".rot." in c and c in ref_df.columns]
-    cols = rot or [c for c in df.columns if c != "t" and c in ref_df.columns]
-    cols = [c for c in cols if np.ptp(ref_df[c][ref_df["t"] <= ew]) > 0][:6]
+    good = {r["column"] for r in measured(rows, True)}
+    rot = [c for c in df.columns if ".rot." in c and c in good]
+    cols = rot or [c for c in df.columns if c in good]
+    t = df["t"].to_numpy()
+    m = t <= ew
+    rig = {c: np.interp(t, rigid_df["t"], rigid_df[c]) for c in cols}
+    ref = {c: np.interp(t, ref_df["t"], ref_df[c]) - rig[c] for c in cols}
+    cols = [c for c in cols if np.ptp(ref[c][m]) > 0][:6]
     if not cols:
         return []
     no_res = next((r.result.to_frame() for r in abl_runs if r.label.startswith("no residual")), None)
     fig, axes = plt.subplots(len(cols), 1, figsize=(8, 2.2 * len(cols) + 0.6), squeeze=False)
     for ax, c in zip(axes[:, 0], cols):
-        m = df["t"] <= ew
-        mr = ref_df["t"] <= ew
-        span = float(np.ptp(ref_df[c][mr]))
-        ax.plot(ref_df["t"][mr], ref_df[c][mr], "k-", lw=1.4, label="reference (Exudyn)")
-        ax.plot(df["t"][m], df[c][m] + 0.5 * span, "r-", lw=1.0, label="sadacs (offset +span/2)")
+        span = float(np.ptp(ref[c][m]))
+        ax.plot(t[m], ref[c][m], "k-", lw=1.4, label="reference (Exudyn)")
+        ax.plot(t[m], df[c].to_numpy()[m] - rig[c][m] + 0.5 * span, "r-", lw=1.0, label="sadacs (offset +span/2)")
         if no_res is not None:
-            ax.plot(no_res["t"][m], no_res[c][m] - 0.5 * span, color="tab:blue", lw=0.9,
+            ax.plot(t[m], no_res[c].to_numpy()[m] - rig[c][m] - 0.5 * span, color="tab:blue", lw=0.9,
                     label="eq 23 off (offset -span/2)")
-        ax.set_ylabel(c.split(".", 1)[1], fontsize=8)
+        ax.set_ylabel("flexible part of\n" + _label(c), fontsize=8)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("t (s)")
-    fig.suptitle(f"{sc.name}: early flexible response (0 to {ew:g} s)", fontsize=10)
+    fig.suptitle(f"{sc.name}: early flexible response (motion minus the rigid-only response, 0 to {ew:g} s)",
+                 fontsize=10)
     fig.tight_layout()
     p = out_dir / "fig_early_response.png"
     fig.savefig(p, dpi=90)
@@ -258,39 +490,56 @@ def _early_figure(sc, out_dir: Path, fast: Run, ref_df, abl_runs, ew: float) -> 
     return [p]
 
 
-def _figures(sc, out_dir: Path, fast: Run, ref_df, abl_runs, truth_df=None) -> list[Path]:
+def _figures(sc, out_dir: Path, fast: Run, ref_df, rigid_df, abl_runs, rows) -> list[Path]:
+    """Per output channel with signal: the total motion (reference, sadacs, eq 23 off), its
+    flexible part (each minus the rigid-only response) and the error, one row per component with
+    signal; no-signal components are not drawn."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     df = fast.result.to_frame()
     t = df["t"].to_numpy()
+    by_col = {r["column"]: r for r in rows}
     figs = []
+    for f in out_dir.glob("fig_*.png"):
+        f.unlink()
+    no_res = next((r for r in abl_runs if r.label.startswith("no residual")), None)
     for ch in sc.outputs.channels:
-        cols = [c for c in df.columns if c.startswith(ch + ".") or c == ch]
-        cols = [c for c in cols if c in ref_df.columns]
+        cols = [c for c in df.columns if (c.startswith(ch + ".") or c == ch) and c in by_col]
+        cols = [c for c in cols if by_col[c]["comparable"] and by_col[c]["signal"]
+                and by_col[c]["scale"] > 0 and np.ptp(ref_df[c]) > NOISE_FLOOR_REL * by_col[c]["scale"]]
         if not cols:
             continue
-        fig, axes = plt.subplots(len(cols), 2, figsize=(11, 2.2 * len(cols) + 0.6), squeeze=False)
+        fig, axes = plt.subplots(len(cols), 3, figsize=(14, 2.2 * len(cols) + 0.6), squeeze=False)
         for i, c in enumerate(cols):
-            ax, ax2 = axes[i]
-            ax.plot(ref_df["t"], ref_df[c], "k-", lw=1.6, label="reference (Exudyn)")
-            ax.plot(t, df[c], "r--", lw=1.0, label="sadacs")
-            if truth_df is not None and c in truth_df.columns:
-                ax.plot(truth_df["t"], truth_df[c], "g-", lw=1.0, label="geometrically exact beam")
-            for r in abl_runs:
-                if r.label.startswith("no residual"):
-                    ax.plot(t, r.result.to_frame()[c], ":", color="tab:blue", lw=0.9, label=r.label)
-            ax.set_ylabel(c.split(".", 1)[1], fontsize=8)
-            ax.grid(alpha=0.3)
+            ax, axf, axe = axes[i]
             b = np.interp(t, ref_df["t"], ref_df[c])
-            ax2.plot(t, df[c] - b, "r-", lw=0.8)
-            ax2.set_ylabel("sadacs - ref", fontsize=8)
-            ax2.grid(alpha=0.3)
+            r = np.interp(t, rigid_df["t"], rigid_df[c])
+            ax.plot(t, b, "k-", lw=1.6, label="reference (Exudyn)")
+            ax.plot(t, df[c], "r--", lw=1.0, label="sadacs")
+            if no_res is not None:
+                ax.plot(t, no_res.result.to_frame()[c], ":", color="tab:blue", lw=0.9, label=no_res.label)
+            ax.set_ylabel(_label(c), fontsize=8)
+            if by_col[c]["flex_signal"]:
+                axf.plot(t, b - r, "k-", lw=1.4)
+                axf.plot(t, df[c].to_numpy() - r, "r--", lw=0.9)
+                if no_res is not None:
+                    axf.plot(t, no_res.result.to_frame()[c].to_numpy() - r, ":", color="tab:blue", lw=0.9)
+            else:
+                axf.text(0.5, 0.5, "flexible part: no signal", transform=axf.transAxes, ha="center")
+            axf.set_ylabel("flexible part (" + UNITS[quantity(c)] + ")", fontsize=8)
+            axe.plot(t, df[c] - b, "r-", lw=0.8)
+            axe.set_ylabel("sadacs - ref (" + UNITS[quantity(c)] + ")", fontsize=8)
+            for a in (ax, axf, axe):
+                a.grid(alpha=0.3)
             if i == 0:
                 ax.legend(fontsize=7, loc="best")
-        axes[-1][0].set_xlabel("t (s)")
-        axes[-1][1].set_xlabel("t (s)")
+                ax.set_title("total motion", fontsize=9)
+                axf.set_title("flexible part (minus the rigid-only response)", fontsize=9)
+                axe.set_title("error", fontsize=9)
+        for a in axes[-1]:
+            a.set_xlabel("t (s)")
         fig.suptitle(f"{sc.name}: {ch}", fontsize=10)
         fig.tight_layout()
         p = out_dir / f"fig_{ch.replace('.', '_')}.png"

@@ -24,9 +24,12 @@ def cmd_reference(args) -> int:
               f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
         return 0
     from reference.exudyn_run import run_reference
-    ref = run_reference(sc, step=args.step, progress=not args.quiet)
+    ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=_cache(args),
+                        use_cache=not args.no_cache)
     write_table(ref.result.to_frame(), out)
-    print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {ref.wall_s:.3f} s -> {out}", file=sys.stderr)
+    how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
+           if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")
+    print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {how} -> {out}", file=sys.stderr)
     return 0
 
 
@@ -36,15 +39,30 @@ def cmd_compare(args) -> int:
     summary = compare_scenario(args.file, args.out, args.overrides, args.variant, repeats=args.repeats,
                                matched=not args.no_matched, cache_dir=_cache(args),
                                progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    if summary["failed"]:
+        print(f"{summary['scenario']}: FAILED: " + "; ".join(summary["failed"]))
+        return 3
+    h, ref = summary["headline"], summary["reference"]
     sp = {s["kind"]: s for s in summary["speed"]}
-    print(f"{summary['scenario']}: max nrms error {summary['accuracy_nrms_max']:.3g}; speedup "
-          + ", ".join(f"{k} {v['speedup_total']:.3g}x" for k, v in sp.items()))
+    print(f"{summary['scenario']}: worst flexible-part error {h['value']:.3g} ({h['metric']}, {h['column']}); "
+          f"reference error {ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}); speedup "
+          + ", ".join(f"{k} {v['speedup_warm']:.3g}x warm / {v['speedup_cold']:.3g}x cold" for k, v in sp.items()))
     return 0
 
 
 def cmd_gate(args) -> int:
-    from comparisons.gate import BASELINE, THRESHOLDS, run_gate
+    from comparisons.gate import BASELINE, GATE_REPORT, THRESHOLDS, run_gate, run_mutants
 
+    if args.mutants:
+        table = run_mutants(args.scenario or None, Path(args.thresholds or THRESHOLDS),
+                            Path(args.baseline or BASELINE), GATE_REPORT,
+                            log=lambda m: print(m, file=sys.stderr))
+        bad = [f"{n}: {m}" for n, row in table.items() for m, (v, _) in row.items()
+               if v in ("MISSED", "FAIL")]
+        for b in bad:
+            print(f"gate mutants: {b}", file=sys.stderr)
+        print(f"gate mutants: table written to {GATE_REPORT}", file=sys.stderr)
+        return 1 if bad else 0
     return run_gate(args.scenario or None, args.overrides, Path(args.thresholds or THRESHOLDS),
                     Path(args.baseline or BASELINE), args.update_baseline,
                     log=lambda m: print(m, file=sys.stderr))
@@ -58,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
     p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
     p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
+    p.add_argument("--no-cache", action="store_true", help="run the reference even if its result is cached")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_reference)
 
@@ -76,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--thresholds", default=None, help="thresholds file (default comparisons/gate_thresholds.toml)")
     p.add_argument("--baseline", default=None, help="baseline file (default reports/gate_baseline.json)")
     p.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
+    p.add_argument("--mutants", action="store_true",
+                   help="mutation-test the gate: every applicable mutant must fail it (writes reports/gate.md)")
     p.set_defaults(func=cmd_gate, file="(gate)")
 
     return run(ap, argv)

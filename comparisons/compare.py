@@ -144,7 +144,7 @@ def accuracy(rows: list[dict]) -> float:
     return headline(rows)[0]
 
 
-def _reference_runner(sc, cache_dir, failures: list):
+def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None):
     from reference.exudyn_run import run_reference
 
     def run_at(h):
@@ -152,6 +152,11 @@ def _reference_runner(sc, cache_dir, failures: list):
             r = run_reference(sc, step=h, cache_dir=cache_dir, progress=False)
         except RuntimeError as e:
             failures.append(f"reference at step {h:.4g} s failed: {e}")
+            partial = getattr(e, "partial", None)
+            if partial is not None and len(partial.t):
+                # what the motion did before it stopped: a divergence, or a numerical failure
+                failures.extend(check_run(partial.to_frame(), sc, system, rigid_df,
+                                          f"reference at step {h:.4g} s (before it stopped)", partial=True))
             raise ComparisonFailed(failures) from None
         return r
     return run_at
@@ -235,7 +240,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
         raise ComparisonFailed(failures)
 
     spin = any(c.command.kind == "spin_up" for c in sc.controllers)
-    run_at = _reference_runner(sc, cache_dir, failures)
+    run_at = _reference_runner(sc, cache_dir, failures, system, rigid_df)
     notes = []
     if spin:
         # the case the method is known to get wrong: a geometrically exact beam is the truth;

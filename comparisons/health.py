@@ -31,15 +31,18 @@ DEFLECTION_LIMIT = 0.1
 FLEX_ROTATION_LIMIT = 0.2
 
 
-def check_run(df, sc, system=None, rigid_df=None, label: str = "run") -> list[str]:
+def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: bool = False) -> list[str]:
     """Causes (sentences) that make the output table ``df`` of a run of ``sc`` unusable; empty
     when it is alive. ``system`` (sadacs.system.System) gives component sizes for the
-    deflection check; ``rigid_df`` (the rigid-only response) enables the flexible-rotation one."""
+    deflection check; ``rigid_df`` (the rigid-only response) enables the flexible-rotation one.
+    ``partial``: the table of a run that stopped (checked for what it did before it stopped)."""
     causes = []
     T, h = sc.solver.duration, sc.solver.step
     t = df["t"].to_numpy()
     n_expected = int(round(T / h)) + 1
-    if len(t) == 0 or t[-1] < T - 0.5 * h:
+    if partial:
+        n_expected = len(t)
+    elif len(t) == 0 or t[-1] < T - 0.5 * h:
         end = t[-1] if len(t) else 0.0
         causes.append(f"{label} stopped early: its table ends at t = {end:.6g} s, the run lasts {T:g} s")
         return causes
@@ -77,6 +80,8 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run") -> list[st
             if quantity(c) != "angle" or c not in rigid_df.columns or ".rigid" in c or ".attitude." in c:
                 continue
             f = df[c].to_numpy() - np.interp(t, rigid_df["t"].to_numpy(), rigid_df[c].to_numpy())
+            if not len(f):
+                continue
             i = int(np.argmax(np.abs(f)))
             if abs(f[i]) > FLEX_ROTATION_LIMIT:
                 causes.append(f"{label}: the flexible part of {c} (the run minus the rigid-only "

@@ -147,6 +147,15 @@ class ReferenceSettings:
 DEFAULT_SETTINGS = ReferenceSettings()
 
 
+class ReferenceFailed(RuntimeError):
+    """The reference could not integrate the scene (Newton failed, non-finite state). ``partial``:
+    the output table up to the last sample it reached (a ``SimulationResult``), for diagnosis."""
+
+    def __init__(self, message: str, partial=None):
+        super().__init__(message)
+        self.partial = partial
+
+
 @dataclass
 class ReferenceRun:
     """result : the output table (``SimulationResult``); step : integration step used (s);
@@ -647,11 +656,14 @@ def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SET
 
     ctl = {"cmds": None, "k0": 0, "k1": 0}
 
+    last = {"k": -1}
+
     def sample(k):
         """Record sample k from the current state; close the loops there (ZOH from t_k on)."""
         probe.reset()
         th, thd = probe.axes()
         probe.record(out[k], th, thd)
+        last["k"] = k
         if callback is not None:
             callback(k, times[k], run, probe)
         if bar is not None and k:
@@ -704,11 +716,16 @@ def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SET
             first = False
             ok = ok and solver.SolveSteps(mbs, st)
         except Exception as e:   # Exudyn raises on a failed Newton when steps may not adapt
-            raise RuntimeError(f"{sc.name}: Exudyn reference failed in [{a:.6g}, {b:.6g}] s at step "
-                               f"{h:.3g} s: {e}") from None
+            ok, why = False, str(e)
+        else:
+            why = "Newton did not converge"
         if not ok:
-            raise RuntimeError(f"{sc.name}: Exudyn reference did not converge in [{a:.6g}, {b:.6g}] s at "
-                               f"step {h:.3g} s (Newton); try a smaller reference.step")
+            k = last["k"]
+            partial = SimulationResult(times[:k + 1], list(sim.columns), out[:k + 1].copy(), {}, [])
+            raise ReferenceFailed(
+                f"{sc.name}: Exudyn reference failed at step {h:.3g} s after t = {times[max(k, 0)]:.6g} s (the "
+                f"last sample it reached; {why}). If the motion grows before that (see the partial table), "
+                f"the scene diverged; otherwise try a smaller reference.step", partial) from None
         counters["steps"] += n
         counters["solves"] += 1
     sample(N)
@@ -720,7 +737,10 @@ def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SET
         bar.close()
     t_end = time.perf_counter()
     if not np.all(np.isfinite(out)):
-        raise RuntimeError(f"{sc.name}: the Exudyn reference produced non-finite outputs at step {h:.3g} s")
+        k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
+        raise ReferenceFailed(f"{sc.name}: the Exudyn reference produced non-finite outputs at t = {times[k]:.6g} s "
+                              f"(step {h:.3g} s): the run diverged",
+                              SimulationResult(times[:k], list(sim.columns), out[:k].copy(), {}, []))
     counters.update({
         "wall_s": t_end - t_start, "build_s": run.build_s, "integrate_s": t_end - t_loop,
         "step": h, "n_sub": n_sub, "ode2": int(sd.ODE2Size()), "ae": int(sd.AEsize()),

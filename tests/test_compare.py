@@ -1,0 +1,116 @@
+"""sadacs compare: a converged reference with an error bar, fair timing, headlines from channels
+with signal, failures reported as failures."""
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pandas as pd
+import pytest
+
+from comparisons.cli import main
+from comparisons.compare import _matched_step, compare_scenario
+
+LIB = "comparisons/scenarios"
+
+
+@pytest.fixture(scope="module")
+def hub_plate(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hub-plate")
+    return out, compare_scenario(f"{LIB}/hub-plate.toml", out, variant="ci", repeats=3, progress=lambda m: None)
+
+
+def test_hub_plate_reference_error_is_below_a_tenth_of_the_headline(hub_plate):
+    out, s = hub_plate
+    assert not s["failed"]
+    h, ref = s["headline"], s["reference"]
+    # the worst flexible-part error, on a channel whose flexible part both codes define
+    assert h["metric"] == "flex_nrms" and not h["column"].startswith(("body.", "hinge.shoulder.rigid"))
+    assert 0.05 < h["value"] < 0.2                     # measured 0.118 (sensor.hub.center.rot.y)
+    assert ref["converged"] and ref["error"] <= 0.1 * h["value"]
+    assert ref["production_step"] >= ref["truth_step"]
+    log = pd.read_csv(out / "reference.csv")
+    assert len(log) >= 3 and (log["step"].diff().dropna() < 0).all()      # refined, coarse to fine
+    report = (out / "report.md").read_text()
+    assert "estimated error" in report and "converged" in report
+
+
+def test_hub_plate_table_and_ablations(hub_plate):
+    out, s = hub_plate
+    t = pd.read_csv(out / "table.csv")
+    row = {(r.run, r.column): r for r in t.itertuples()}
+    sad = row[("sadacs", "hinge.shoulder.angle2")]
+    off = row[("flexible part off (rigid tree only)", "hinge.shoulder.angle2")]
+    no23 = row[("no residual (eq 23 off)", "hinge.shoulder.angle2")]
+    # the total metric cannot tell a solver without its flexible part from sadacs ...
+    assert off.nrms < 5e-3
+    # ... the flexible-part metric can: its error is its whole flexible motion
+    assert off.flex_nrms > 0.25 and off.flex_nrms > 3 * sad.flex_nrms
+    assert no23.flex_nrms > 1.5 * sad.flex_nrms
+    assert sad.ref_error < 0.1 * sad.flex_nrms
+    assert (t["flex_signal"][t["column"].str.startswith("body.")] == "total only").all()
+    assert any(p.name.startswith("fig_early_response") for p in out.iterdir())
+
+
+def test_hub_plate_timing_is_cold_and_warm_with_spread(hub_plate):
+    out, s = hub_plate
+    kinds = {r["kind"]: r for r in s["speed"]}
+    assert set(kinds) == {"production", "matched accuracy"}
+    for r in kinds.values():
+        assert r["repeats"] == 3
+        assert r["reference_cold_s"] > 0 and r["reference_warm_s"] > 0
+        assert r["sadacs_cold_s"] >= r["sadacs_warm_s"] * 0.5
+        lo, hi = map(float, r["sadacs_cold_range"].split("-"))
+        assert lo <= r["sadacs_cold_s"] <= hi
+        assert r["speedup_warm"] == pytest.approx(r["reference_warm_s"] / r["sadacs_warm_s"])
+    # the matched-accuracy reference is at least as coarse as production, and no worse than sadacs
+    m = kinds["matched accuracy"]
+    assert m["reference_step"] >= kinds["production"]["reference_step"]
+    assert m["reference_error"] <= m["sadacs_error"]
+
+
+def test_matched_accuracy_searches_both_directions():
+    def run_at(h):
+        return SimpleNamespace(step=h, result=SimpleNamespace(to_frame=lambda: h))
+
+    def refi(prod):
+        steps = [1e-3, 5e-4, 2.5e-4]
+        err = lambda h: 2e4 * h ** 2                          # a second-order reference
+        return SimpleNamespace(errors={h: err(h) for h in steps}, production_step=prod, steps=steps,
+                               error_of=err)
+    sc = SimpleNamespace(solver=SimpleNamespace(step=4e-3))
+    quiet = lambda m: None
+    # coarser: from 2.5e-4 (error 1.25e-3) up to the coarsest step whose error is below E = 0.03
+    assert _matched_step(sc, refi(2.5e-4), run_at, 0.03, quiet)[0] == pytest.approx(1e-3)
+    # finer: the production step's error 5e-3 exceeds E = 2e-3, so the search refines
+    s, e = _matched_step(sc, refi(5e-4), run_at, 2e-3, quiet)
+    assert s == pytest.approx(2.5e-4) and e <= 2e-3
+    # never coarser than the sample period
+    assert _matched_step(sc, refi(1e-3), run_at, 10.0, quiet)[0] == pytest.approx(4e-3)
+
+
+def test_compare_fails_loudly_on_a_diverged_reference(tmp_path, capsys):
+    # closed-loop-slew controlled at 100 Hz: with every mode in the loop (the reference) the
+    # sampled loop is unstable; the reference's flexible motion grows until Newton fails
+    out = tmp_path / "rep"
+    rc = main(["compare", f"{LIB}/closed-loop-slew.toml", "--variant", "ci", "--set", "solver.step=0.01",
+               "--set", "reference.step=2.5e-3", "--out", str(out), "-q"])
+    assert rc == 3
+    printed = capsys.readouterr().out
+    assert "FAILED" in printed and "speedup" not in printed
+    report = (out / "report.md").read_text()
+    assert report.startswith("# FAILED")
+    assert "reference at step 0.0025 s failed" in report and "not a small flexible rotation" in report
+    assert not (out / "speedup.csv").exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["failed"] and s["speed"] == []
+
+
+def test_a_cached_reference_is_labelled_cached(tmp_path, capsys):
+    args = ["reference", f"{LIB}/hub-plate.toml", "--variant", "ci", "--set", "solver.duration=0.5",
+            "--cache-dir", str(tmp_path / "cache"), "-q"]
+    assert main(args + ["-o", str(tmp_path / "a.csv")]) == 0
+    first = capsys.readouterr().err
+    assert main(args + ["-o", str(tmp_path / "b.csv")]) == 0
+    second = capsys.readouterr().err
+    assert "result cache" not in first and "from the result cache (not run now" in second

@@ -129,9 +129,14 @@ def cmd_linearize(args) -> int:
         print(f"{sc.name}: {out['states']} states, {len(lm.inputs)} inputs, {len(lm.outputs)} outputs")
         flex = sorted({abs(p[1]) / (2 * np.pi) for p in out["poles"] if abs(p[1]) > 1e-9})
         print("  flexible poles (Hz): " + ", ".join(f"{f:.4g}" for f in flex[:15]))
+        print(f"  {len(out['zeros'])} input -> output pairs with signal, {len(out['no_signal'])} without "
+              f"(noise floor {out['noise_floor']:.2g}); pole-zero pairs within "
+              f"{out['cancellation_tol']:.3g} x |pole| cancelled; poles removed from {len(out['cancelled'])} pairs")
         for k, z in list(out["zeros"].items())[:12]:
-            zz = sorted({abs(x[1]) / (2 * np.pi) for x in z if abs(x[1]) > 1e-9})
-            print(f"  zeros {k} (Hz): " + ", ".join(f"{f:.4g}" for f in zz[:8]))
+            # one entry per conjugate pair (its frequency) or real zero (its value)
+            zz = [f"{x[1] / (2 * np.pi):.4g}" if x[1] > 0 else f"real {x[0] / (2 * np.pi):.4g}"
+                  for x in z if x[1] > 0 or x[1] == 0]
+            print(f"  zeros {k} (Hz): " + (", ".join(zz[:8]) or "none"))
     return 0
 
 

@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("compare", help="fast solver against the reference: tables, figures, report")
     _add_common(p)
-    p.add_argument("--out", default=None, help="report folder (default reports/<scenario name>)")
+    p.add_argument("--out", default=None, help="report folder (default runs/<scenario name>; the committed reports/ are written by python -m comparisons.report_all)")
     p.add_argument("--repeats", type=int, default=3, help="timed repeats of the fast solver (median)")
     p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
     p.add_argument("-q", "--quiet", action="store_true")

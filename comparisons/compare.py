@@ -214,7 +214,7 @@ def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: in
     """Run the comparison and write the report; returns the summary (``summary["failed"]``: the
     causes, empty when every run is alive)."""
     sc = load_scenario(path, overrides, variant)
-    out_dir = Path(out_dir or Path("reports") / sc.name)
+    out_dir = Path(out_dir or Path("runs") / sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     ew = early_window(sc)
     failures: list[str] = []
@@ -260,8 +260,10 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
         refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size)
         ref_df = refi.truth
         truth_rows = []
+    # spin-up: the truth's root angle is its prescribed input, not a measurement: compare sensors
+    cols = [c for c in ref_df.columns if c != "t" and (not spin or c.startswith("sensor."))]
     rows = [{"run": "sadacs", **m, "ref_error": refi.est.get(m["column"], float("nan"))}
-            for m in compare_tables(fast_df, ref_df, ew, rigid_df=rigid_df, size=size)]
+            for m in compare_tables(fast_df, ref_df, ew, columns=cols, rigid_df=rigid_df, size=size)]
     rows += truth_rows
     E, E_col, E_metric = headline([r for r in rows if r["run"] == "sadacs"])
 
@@ -270,7 +272,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
         progress(f"[{sc.name}] ablation: {label}")
         r2 = run_fast(sc, label, repeats=1, cache_dir=cache_dir, **kw)
         abl_runs.append(r2)
-        for m in compare_tables(r2.result.to_frame(), ref_df, ew, rigid_df=rigid_df, size=size):
+        for m in compare_tables(r2.result.to_frame(), ref_df, ew, columns=cols, rigid_df=rigid_df, size=size):
             rows.append({"run": label, **m, "ref_error": refi.est.get(m["column"], float("nan"))})
 
     speed = []
@@ -308,7 +310,7 @@ def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size):
     progress(f"[{sc.name}] geometrically exact truth (steps 2e-3 and 1e-3)")
     t1 = spin_up_truth_for(sc, step=2e-3)
     t2 = spin_up_truth_for(sc, step=1e-3)
-    cols = [c for c in t2.columns if c != "t"]
+    cols = [c for c in t2.columns if c.startswith("sensor.")]     # the root angle is the input
     d = compare_tables(t1, t2, ew, columns=cols, rigid_df=rigid_df, size=size)
     est = {r["column"]: r["flex_nrms"] / 3.0 for r in d}     # second order in time
     rows = []
@@ -324,7 +326,8 @@ def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size):
                   for c in causes]
         for m in compare_tables(fdf, t2, ew, columns=[c for c in cols if c in fdf.columns], rigid_df=rigid_df, size=size):
             rows.append({"run": "FFRF reference vs geometrically exact", **m, "ref_error": est.get(m["column"])})
-    refi = SimpleNamespace(truth=t2, est=est, ref_error=max(est.values(), default=0.0),
+    refi = SimpleNamespace(ffrf_df=None if ffrf is None else ffrf.result.to_frame(), truth=t2, est=est,
+                           truth_name="the geometrically exact beam, error bar from halving its step", ref_error=max(est.values(), default=0.0),
                            ref_error_column=max(est, key=est.get) if est else "", converged=True,
                            target=float("nan"), steps=[1e-3], log=[{"step": 1e-3, "truth": "geometrically exact beam"}],
                            production_step=None, errors={}, asymptotic={}, order={})
@@ -381,8 +384,10 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
     table["signal"] = table["signal"].map(lambda v: "yes" if v else "no signal")
     table["flex_signal"] = [("yes" if v else "no signal") if flexible_part_defined(c) else "total only"
                             for c, v in zip(table["column"], table["flex_signal"])]
+    total_only = table["flex_signal"] == "total only"
+    table.loc[total_only, [*FLEX_METRICS, "ref_error", "flex_scale"]] = np.nan
     table = table[["run", "column", "flex_signal", *FLEX_METRICS, "ref_error", "signal", *METRICS,
-                   "flex_scale", "scale", "comparable"]]
+                   "flex_scale", "scale", "comparable", "own_signal"]]
     table.to_csv(out_dir / "table.csv", index=False, float_format="%.6g")
     sp = pd.DataFrame(speed)
     if len(sp):
@@ -395,7 +400,7 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
     silent = no_signal(sad_rows)
     figs = _figures(sc, out_dir, fast, ref_df, rigid_df, abl_runs, sad_rows)
     figs += _early_figure(sc, out_dir, fast, ref_df, rigid_df, abl_runs, ew, sad_rows)
-    shown = table[(table["comparable"]) & (table["signal"] == "yes")].drop(columns=["comparable"])
+    shown = table[table["comparable"] & table["own_signal"]].drop(columns=["comparable", "own_signal"])
     (out_dir / "table.md").write_text(_md_table(shown) + "\n")
     if len(sp):
         (out_dir / "speedup.md").write_text(_md_table(sp) + "\n")
@@ -407,17 +412,28 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
     lines = [f"# {sc.name}: sadacs against the reference", "", sc.description.strip(), "",
              "Generated by `sadacs compare`; do not edit.", "",
              "## Headline", "",
-             f"Worst flexible-part error of sadacs: **{E:.3g}** ({E_metric}, `{E_col}`), against a "
-             f"reference with an estimated error of **{refi.ref_error:.3g}** (`{refi.ref_error_column}`); "
-             f"the reference is {conv}.", ""]
+             f"Worst flexible-part error of sadacs: **{E:.3g}** ({E_metric}, `{E_col}`), against the truth "
+             f"({getattr(refi, 'truth_name', 'the Exudyn reference at its finest step')}, "
+             f"{refi.steps[-1]:.4g} s) with an estimated error of **{refi.ref_error:.3g}** "
+             f"(`{refi.ref_error_column}`); the truth is {conv}.", ""]
     lines += [f"- {n}" for n in notes]
+    extremes = None
+    tip = "sensor.beam.tip.disp.y"
+    if hasattr(refi, "ffrf_df") and tip in ref_df.columns:
+        extremes = {"sadacs": float(fast.result.to_frame()[tip].min()), "geometrically exact": float(ref_df[tip].min())}
+        if refi.ffrf_df is not None:
+            extremes["FFRF reference"] = float(refi.ffrf_df[tip].min())
+        lines += ["", "Minimum tip deflection (m): " + ", ".join(f"{k} {v:.4g}" for k, v in extremes.items())
+                  + ". The fast solver has no Omega^2 terms at all (the 'drop all Omega^2 terms' value); the FFRF "
+                  "reference keeps the centrifugal softening but has no geometric stiffening, so it diverges once "
+                  "W exceeds the first clamped frequency (3.80 rad/s)."]
     lines += ["", "## Errors", "",
               "Flexible-part metrics (comparisons/metrics.py): the difference to the truth normalised by the "
               "truth's flexible excursion (its motion minus the scene's rigid-only response). `ref_error` is the "
               "truth's own estimated error in the same units (step refinement). Total-motion metrics are "
               f"normalised by the truth's total excursion. Early window [0, {ew:g}] s; envelope window 0.5 s. "
               f"Noise floor: {NOISE_FLOOR_REL:g} x the scene's scale of each quantity. The table lists the "
-              "columns with signal (`flex_signal`: 'total only' for `body.*`, the rigid motion in sadacs); "
+              "components with signal of their own (`flex_signal`: 'total only' for `body.*`, the rigid motion in sadacs); "
               "`table.csv` has every column.", "",
               _md_table(shown), ""]
     if silent:
@@ -444,6 +460,8 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
                              "error_column": refi.ref_error_column, "converged": refi.converged,
                              "target": refi.target, "production_step": refi.production_step},
                "no_signal": silent, "speed": speed, "counters": c, "notes": list(notes)}
+    if extremes is not None:
+        summary["min_tip_deflection"] = extremes
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
 
@@ -463,7 +481,7 @@ def _early_figure(sc, out_dir: Path, fast: Run, ref_df, rigid_df, abl_runs, ew: 
     import matplotlib.pyplot as plt
 
     df = fast.result.to_frame()
-    good = {r["column"] for r in measured(rows, True)}
+    good = {r["column"] for r in measured(rows, True) if r["own_flex_signal"]}
     rot = [c for c in df.columns if ".rot." in c and c in good]
     cols = rot or [c for c in df.columns if c in good]
     t = df["t"].to_numpy()
@@ -512,8 +530,7 @@ def _figures(sc, out_dir: Path, fast: Run, ref_df, rigid_df, abl_runs, rows) -> 
     no_res = next((r for r in abl_runs if r.label.startswith("no residual")), None)
     for ch in sc.outputs.channels:
         cols = [c for c in df.columns if (c.startswith(ch + ".") or c == ch) and c in by_col]
-        cols = [c for c in cols if by_col[c]["comparable"] and by_col[c]["signal"]
-                and by_col[c]["scale"] > 0 and np.ptp(ref_df[c]) > NOISE_FLOOR_REL * by_col[c]["scale"]]
+        cols = [c for c in cols if by_col[c]["comparable"] and by_col[c]["own_signal"]]
         if not cols:
             continue
         fig, axes = plt.subplots(len(cols), 3, figsize=(14, 2.2 * len(cols) + 0.6), squeeze=False)
@@ -526,13 +543,14 @@ def _figures(sc, out_dir: Path, fast: Run, ref_df, rigid_df, abl_runs, rows) -> 
             if no_res is not None:
                 ax.plot(t, no_res.result.to_frame()[c], ":", color="tab:blue", lw=0.9, label=no_res.label)
             ax.set_ylabel(_label(c), fontsize=8)
-            if by_col[c]["flex_signal"]:
+            if by_col[c]["own_flex_signal"]:
                 axf.plot(t, b - r, "k-", lw=1.4)
                 axf.plot(t, df[c].to_numpy() - r, "r--", lw=0.9)
                 if no_res is not None:
                     axf.plot(t, no_res.result.to_frame()[c].to_numpy() - r, ":", color="tab:blue", lw=0.9)
             else:
-                axf.text(0.5, 0.5, "flexible part: no signal", transform=axf.transAxes, ha="center")
+                axf.text(0.5, 0.5, "flexible part: no signal" if flexible_part_defined(c) else
+                         "flexible part: not defined\n(sadacs: rigid motion)", transform=axf.transAxes, ha="center")
             axf.set_ylabel("flexible part (" + UNITS[quantity(c)] + ")", fontsize=8)
             axe.plot(t, df[c] - b, "r-", lw=0.8)
             axe.set_ylabel("sadacs - ref (" + UNITS[quantity(c)] + ")", fontsize=8)

@@ -189,7 +189,7 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
     excursion among them, so a component that does not move is measured against the motion of
     the channel, not against its own rounding noise. Row keys: ``column``, ``quantity``,
     ``comparable``, the METRICS, ``scale``, ``signal``, the FLEX_METRICS, ``flex_scale``,
-    ``flex_signal``."""
+    ``flex_signal`` (of the channel), ``own_signal``, ``own_flex_signal`` (of this component)."""
     cols = [c for c in (columns or fast_df.columns) if c != "t" and c in ref_df.columns]
     t = fast_df["t"].to_numpy()
     B = align(t, None, ref_df["t"].to_numpy(), ref_df[cols].to_numpy())
@@ -215,7 +215,10 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
                      "flex_nrms": _ratio(float(np.sqrt(np.mean(d ** 2))), Sf),
                      "flex_peak": _ratio(float(np.max(np.abs(d))), Sf),
                      "flex_early": _ratio(float(np.max(np.abs(d[e]))), max(gse[g], 1e-9 * Sf)),
-                     "flex_scale": Sf, "flex_signal": bool(Sf > floor and flexible_part_defined(c))})
+                     "flex_scale": Sf, "flex_signal": bool(Sf > floor and flexible_part_defined(c)),
+                     # this component's own excursions (a figure draws only components with signal)
+                     "own_signal": bool(_scale(B[:, j]) > floor),
+                     "own_flex_signal": bool(_scale(Bf[:, j]) > floor and flexible_part_defined(c))})
     return rows
 
 

@@ -114,3 +114,25 @@ def test_a_cached_reference_is_labelled_cached(tmp_path, capsys):
     assert main(args + ["-o", str(tmp_path / "b.csv")]) == 0
     second = capsys.readouterr().err
     assert "result cache" not in first and "from the result cache (not run now" in second
+
+
+def test_closed_loop_slew_headline_is_not_from_rounding_noise():
+    """The boom tip's 'deflection' (4e-12 m) and the hinge's flexible part (2e-7 rad, the size of
+    the reference's ZOH lag) once decided this scene's headline; now they are no signal."""
+    from comparisons.compare import early_window, rigid_response
+    from comparisons.metrics import scene_size
+    from reference.exudyn_run import run_reference
+    from sadacs.scenario import load_scenario
+    from sadacs.simulate import Simulator
+
+    from comparisons.metrics import compare_tables, headline, no_signal
+    sc = load_scenario(f"{LIB}/closed-loop-slew.toml", [], "ci")
+    sim = Simulator(sc)
+    fast = sim.run(progress=False).to_frame()
+    ref = run_reference(sc).result.to_frame()
+    rows = compare_tables(fast, ref, early_window(sc), rigid_df=rigid_response(sc), size=scene_size(sim.system))
+    value, col, metric = headline(rows)
+    assert col == "sensor.array.tip.disp.z" and metric == "flex_nrms"
+    assert value < 1e-3                                   # measured 3.4e-5
+    silent = no_signal(rows)
+    assert {"sensor.boom.tip.disp.y", "hinge.drive.angle1", "sensor.bus.star_tracker.rot.y"} <= set(silent)

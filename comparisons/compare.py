@@ -258,6 +258,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
             return r
 
         refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size)
+        run_at = checked                     # the matched-accuracy runs are checked alive too
         ref_df = refi.truth
         truth_rows = []
     # spin-up: the truth's root angle is its prescribed input, not a measurement: compare sensors
@@ -280,7 +281,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
         with tempfile.TemporaryDirectory(prefix="sadacs-ref-timing-") as tmp:
             progress(f"[{sc.name}] timing the production reference (step {refi.production_step:.4g} s)")
             t_prod = _time_reference(sc, refi.production_step, repeats, tmp)
-            speed.append(_speed_row("production", refi.production_step, refi.errors_at(refi.production_step),
+            speed.append(_speed_row("production", refi.production_step, refi.errors[refi.production_step],
                                     E, fast, t_prod, refi.converged))
             if matched:
                 s, e = _matched_step(sc, refi, run_at, E, progress)
@@ -294,11 +295,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
 
 def _refinement(sc, run_at, rigid_df, ew, fast_error, progress, size):
     from .convergence import refine
-    refi = refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size)
-    ok = [s for s in refi.steps if refi.errors[s] <= (refi.target if refi.converged else refi.ref_error)]
-    refi.production_step = max(ok) if ok else refi.steps[-1]
-    refi.errors_at = lambda s: refi.errors.get(s, float("nan"))
-    return refi
+    return refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size)
 
 
 def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size):

@@ -42,7 +42,9 @@ class Refinement:
     per column, the observed order; asymptotic : per column; ref_error : the truth's error on the
     headline metric (worst est over the columns with flexible signal) and ``ref_error_column``;
     target : the error the truth had to reach (``target_ratio`` x the fast solver's headline),
-    converged : whether it did; log : one dict per step (step, wall_s, cached, change)."""
+    converged : whether it did; log : one dict per step (step, wall_s, cached, error against the
+    truth plus its bar); errors : the same per step; production_step : the coarsest step whose
+    error is within the target (the truth's step when not converged)."""
     steps: list
     runs: list
     truth: object
@@ -137,4 +139,7 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
     for r, e in zip(runs, log):
         ref.errors[r.step] = ref.error_of(r.result.to_frame()) if r is not runs[-1] else ref.ref_error
         e["error"] = ref.errors[r.step]
+    # production: the coarsest step within the target (not converged: the truth itself)
+    ok = [s for s in ref.steps if ref.converged and ref.errors[s] <= (ref.target if fast_error else ref.ref_error)]
+    ref.production_step = max(ok) if ok else ref.steps[-1]
     return ref

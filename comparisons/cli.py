@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
     p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
     p.add_argument("--no-cache", action="store_true", help="run the reference even if its result is cached")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_reference)
 

@@ -209,12 +209,21 @@ def _matched_step(sc, refi, run_at, E: float, progress) -> tuple[float, float]:
     return s, e
 
 
+def default_folder(name: str) -> Path:
+    """``runs/<name>``: a scenario's name is user input, so only as a safe file name (letters,
+    digits, ``-``, ``_``; at most 80 characters); nothing is written outside ``runs/``."""
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:80].strip("_") or "scenario"
+    return Path("runs") / safe
+
+
 def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: int = 3,
                      matched: bool = True, cache_dir=None, progress=print) -> dict:
     """Run the comparison and write the report; returns the summary (``summary["failed"]``: the
     causes, empty when every run is alive)."""
     sc = load_scenario(path, overrides, variant)
-    out_dir = Path(out_dir or Path("runs") / sc.name)
+    out_dir = Path(out_dir) if out_dir else default_folder(sc.name)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {out_dir}: is a file, not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     ew = early_window(sc)
     failures: list[str] = []

@@ -89,11 +89,27 @@ def cmd_modes(args) -> int:
     return 0
 
 
-def _output_path(args) -> Path:
-    out = Path(args.output)
-    if out.suffix not in (".csv", ".parquet"):
-        raise SystemExit(f"-o {out}: output must end in .csv or .parquet")
+def checked_output(path, suffixes: tuple[str, ...], scenario_file=None, force: bool = False,
+                   flag: str = "-o") -> Path:
+    """An output path checked before any work: its suffix, not the scenario file itself, not a
+    directory, not an existing file unless ``force``; its folder is created. Refusals are
+    ``ValueError`` (exit code 2)."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"{flag} {out}: is a directory; give a file name ending in {' or '.join(suffixes)}")
+    if out.suffix not in suffixes:
+        raise ValueError(f"{flag} {out}: must end in {' or '.join(suffixes)}")
+    if scenario_file is not None and Path(scenario_file).exists() and out.exists() \
+            and out.resolve() == Path(scenario_file).resolve():
+        raise ValueError(f"{flag} {out}: is the scenario file itself; it would be overwritten")
+    if out.exists() and not force:
+        raise ValueError(f"{flag} {out}: exists; pass --force to overwrite it")
+    out.parent.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def _output_path(args) -> Path:
+    return checked_output(args.output, (".csv", ".parquet"), args.file, getattr(args, "force", False))
 
 
 def cmd_simulate(args) -> int:
@@ -101,6 +117,9 @@ def cmd_simulate(args) -> int:
     from .simulate import simulate
 
     out = _output_path(args)
+    log = checked_output(args.log, (".json",), args.file, args.force, "--log") if args.log else None
+    if log is not None and log.resolve() == out.resolve():
+        raise ValueError(f"--log {log}: is the output table")
     sc = load_scenario(args.file, args.overrides, args.variant)
     res = simulate(sc, _cache(args), progress=None if not args.quiet else False)
     res.write(out)
@@ -109,8 +128,10 @@ def cmd_simulate(args) -> int:
         print(f"{sc.name}: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
               f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
-    if args.log:
-        Path(args.log).write_text(json.dumps({"counters": c, "updates": res.updates}, indent=1, default=float))
+    if log is not None:
+        tmp = log.with_name(log.name + ".part")
+        tmp.write_text(json.dumps({"counters": c, "updates": res.updates}, indent=1, default=float))
+        tmp.replace(log)
     return 0
 
 
@@ -147,6 +168,8 @@ def cmd_sweep(args) -> int:
     vary = parse_vary(args.vary)
     if not vary:
         raise SystemExit("sweep: give at least one --vary KEY=[v1, v2, ...]")
+    if args.output:
+        checked_output(args.output, (".csv", ".parquet"), args.file, args.force)
     df = sweep(args.file, vary, args.overrides, args.variant, workers=args.workers,
                scheduler=args.scheduler, cache_dir=_cache(args), progress=not args.quiet)
     if args.output:
@@ -174,6 +197,7 @@ def build_parser():
     _add_common(p)
     p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
     p.add_argument("--log", help="write counters and the mode-update log to this JSON file")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
 
@@ -187,6 +211,7 @@ def build_parser():
     p.add_argument("--vary", action="append", default=[], metavar="KEY=[v1,v2,...]",
                    help="a key and its values (TOML array); repeatable: the Cartesian product is run")
     p.add_argument("-o", "--output", default=None, help="table of results (.csv or .parquet); default stdout")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: sequential)")
     p.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
     p.add_argument("-q", "--quiet", action="store_true")

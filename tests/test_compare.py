@@ -3,6 +3,7 @@ with signal, failures reported as failures."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import pandas as pd
@@ -136,3 +137,25 @@ def test_closed_loop_slew_headline_is_not_from_rounding_noise():
     assert value < 1e-3                                   # measured 3.4e-5
     silent = no_signal(rows)
     assert {"sensor.boom.tip.disp.y", "hinge.drive.angle1", "sensor.bus.star_tracker.rot.y"} <= set(silent)
+
+
+def test_outputs_are_checked_before_any_work(tmp_path, capsys):
+    sc = f"{LIB}/hub-plate.toml"
+    common = ["--variant", "ci", "--set", "solver.duration=0.1"]
+    assert main(["simulate", sc, *common, "-o", str(tmp_path / "x.txt")]) == 2
+    assert "must end in .csv or .parquet" in capsys.readouterr().err
+    assert main(["simulate", sc, *common, "-o", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    out = tmp_path / "new" / "run.csv"
+    assert main(["simulate", sc, *common, "-q", "-o", str(out), "--log", str(tmp_path / "log.json")]) == 0
+    assert out.exists() and json.loads((tmp_path / "log.json").read_text())["counters"]["steps"] == 20
+    assert main(["simulate", sc, *common, "-q", "-o", str(out)]) == 2          # no silent overwrite
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert main(["simulate", sc, *common, "-q", "-o", str(out), "--force"]) == 0
+    assert main(["simulate", sc, *common, "-q", "-o", str(out), "--force", "--log", sc]) == 2
+    assert "--log" in capsys.readouterr().err
+    # a scenario name is not a path: the default report folder stays under runs/
+    from comparisons.compare import default_folder
+    for name in ("../../escape", "/etc/x", "a/../../b", "..", ""):
+        f = default_folder(name)
+        assert f.parent == Path("runs") and ".." not in f.parts and "/" not in f.name, (name, f)

@@ -249,7 +249,8 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
         raise ComparisonFailed(failures)
 
     spin = any(c.command.kind == "spin_up" for c in sc.controllers)
-    run_at = _reference_runner(sc, cache_dir, failures, system, rigid_df)
+    raw_run = _reference_runner(sc, cache_dir, failures, system, rigid_df)
+    run_at = raw_run
     notes = []
     if spin:
         # the case the method is known to get wrong: a geometrically exact beam is the truth;
@@ -260,7 +261,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
             return headline(compare_tables(fast_df, truth, ew, rigid_df=rigid_df, size=size))[0]
 
         def checked(h):
-            r = run_at(h)
+            r = raw_run(h)
             causes = check_run(r.result.to_frame(), sc, system, rigid_df, f"reference at step {r.step:.4g} s")
             if causes:
                 raise ComparisonFailed(failures + causes)

@@ -308,7 +308,7 @@ def test_closed_loop_slew_needs_its_500_hz_control_rate():
 # ---------------------------------------------------------------------------------------------
 
 def test_agreement_with_fast_solver_hub_plate():
-    """hub-plate CI as shipped (bang-bang 20 N m, undamped), reference at its CI step (1e-3 s):
+    """hub-plate CI (bang-bang 20 N m; undamped: the file ships 0.5 % damping), reference at its CI step (1e-3 s):
     the gimbal angle is within 1 % of its excursion of sadacs' (measured 0.23 %: 8.7e-4 rad of
     0.376 rad). The tip sensor disp is not within a few %: pointwise 27-34 % of its peak, and it
     does not shrink with the reference step, because the bang-bang switches set the system modes
@@ -321,7 +321,7 @@ def test_agreement_with_fast_solver_hub_plate():
     * a smooth torque (versine bang-bang, same peak) barely excites those modes: tip disp within
       1 % of its peak at the CI step (measured 0.12 %), angle within 0.01 % of its excursion
       (measured 0.003 %)."""
-    sc = scen("hub-plate")
+    sc = scen("hub-plate", "solver.modal_damping=0.0")
     ref = er.run_reference(sc, cache_dir=False)
     fast = simulate(sc, progress=False)
     a_ref, a_fast = ref.result.column("hinge.shoulder.angle2"), fast.column("hinge.shoulder.angle2")
@@ -329,7 +329,7 @@ def test_agreement_with_fast_solver_hub_plate():
     d_ref, d_fast = ref.result.column("sensor.panel.tip.disp.z"), fast.column("sensor.panel.tip.disp.z")
     assert np.abs(d_ref - d_fast).max() > 0.1 * np.abs(d_ref).max()      # the ringing modes
 
-    short = scen("hub-plate", "solver.duration=0.1")
+    short = scen("hub-plate", "solver.modal_damping=0.0", "solver.duration=0.1")
     fine = er.run_reference(short, step=short.solver.step / 512, cache_dir=False)
     d = fine.result.column("sensor.panel.tip.disp.z")
     all_modes = simulate(with_cutoff(short, 1e6), progress=False).column("sensor.panel.tip.disp.z")
@@ -337,7 +337,7 @@ def test_agreement_with_fast_solver_hub_plate():
     assert np.abs(all_modes - d).max() < 0.03 * np.abs(d).max()
     assert np.abs(default - d).max() > 0.1 * np.abs(d).max()
 
-    smooth = scen("hub-plate", 'loads.0.profile.kind="versine_bang_bang"')
+    smooth = scen("hub-plate", "solver.modal_damping=0.0", 'loads.0.profile.kind="versine_bang_bang"')
     ref = er.run_reference(smooth, cache_dir=False)
     fast = simulate(smooth, progress=False)
     for c, tol in (("sensor.panel.tip.disp.z", 0.01), ("hinge.shoulder.angle2", 1e-4)):

@@ -14,8 +14,12 @@ from sadacs.simulate import Simulator, simulate
 from .test_scenario import HUB_PLATE, raw
 
 
+# hub-plate ships 0.5 % modal damping; the identities below are stated for the undamped model
+UNDAMPED = "solver.modal_damping=0.0"
+
+
 def small(peak=1e-3, kind="bang_bang", duration=1.0, extra=()):
-    return load_scenario(HUB_PLATE, [f"loads.0.profile.peak={peak}", f'loads.0.profile.kind="{kind}"',
+    return load_scenario(HUB_PLATE, [UNDAMPED, f"loads.0.profile.peak={peak}", f'loads.0.profile.kind="{kind}"',
                                      f"loads.0.profile.duration={duration}", *extra])
 
 
@@ -84,13 +88,13 @@ def test_linear_limit_with_gimbal_spring_and_damper(k, c, tol):
 def test_truncation_with_residual_converges_as_cutoff_rises():
     """Sensor deflection error against the all-modes run: falls as the cutoff rises, and the
     residual correction (eq 23) always helps."""
-    full = simulate(load_scenario(HUB_PLATE, ["loads.0.profile.peak=1e-3", "solver.duration=2.0",
+    full = simulate(load_scenario(HUB_PLATE, [UNDAMPED, "loads.0.profile.peak=1e-3", "solver.duration=2.0",
                                               "solver.cutoff_hz=1e6"]), cache_dir=False)
     ch = "sensor.panel.tip.disp.z"
     errs = []
     for cut in (20.0, 70.0, 150.0):
         for resid in (True, False):
-            sc = load_scenario(HUB_PLATE, ["loads.0.profile.peak=1e-3", "solver.duration=2.0",
+            sc = load_scenario(HUB_PLATE, [UNDAMPED, "loads.0.profile.peak=1e-3", "solver.duration=2.0",
                                            f"solver.cutoff_hz={cut}", f"solver.residual={str(resid).lower()}"])
             r = simulate(sc, cache_dir=False)
             errs.append((cut, resid, np.max(np.abs(r.column(ch) - full.column(ch))) / np.max(np.abs(full.column(ch)))))
@@ -195,10 +199,10 @@ def test_flexible_step_convergence_order_2_for_smooth_loads():
     hs = (0.02, 0.01, 0.005)
     base = ["loads.0.profile.peak=1e-3", 'loads.0.profile.kind="versine_bang_bang"', "solver.duration=1.6",
             "solver.cutoff_hz=1e6", "solver.rigid_substeps=4"]
-    ref = simulate(load_scenario(HUB_PLATE, base + ["solver.step=0.00125"]), cache_dir=False)
+    ref = simulate(load_scenario(HUB_PLATE, [UNDAMPED] + base + ["solver.step=0.00125"]), cache_dir=False)
     ch = "sensor.panel.tip.disp.z"
     for h in hs:
-        r = simulate(load_scenario(HUB_PLATE, base + [f"solver.step={h}"]), cache_dir=False)
+        r = simulate(load_scenario(HUB_PLATE, [UNDAMPED] + base + [f"solver.step={h}"]), cache_dir=False)
         k = int(round(h / 0.00125))
         errs.append(np.max(np.abs(r.column(ch) - ref.column(ch)[::k])))
     p = np.polyfit(np.log(hs), np.log(errs), 1)[0]
@@ -210,7 +214,7 @@ def test_free_floating_momentum_and_fb_energy():
     d["bodies"][0]["angular_velocity"] = [0.05, -0.02, 0.1]
     d["bodies"][0]["velocity"] = [0.3, 0.0, -0.1]
     d["loads"][0]["profile"] = {"kind": "versine_bang_bang", "peak": 20.0, "start": 0.0, "duration": 1.0}
-    d["solver"].update({"duration": 3.0, "mode_updates": False})
+    d["solver"].update({"duration": 3.0, "mode_updates": False, "modal_damping": 0.0})   # energy: undamped
     sc = parse_scenario(d)
     sim = Simulator(sc, cache_dir=False)
     sim.run()
@@ -233,7 +237,7 @@ def test_free_floating_momentum_and_fb_energy():
 def test_rigid_mass_matrix_equals_merged_rigid_subspace():
     """The RB model and the structural merge describe the same rigid system: the linearised
     RB mass matrix equals R^T M R of the merged model's rigid basis."""
-    for sc in (small(), load_scenario(HUB_PLATE, ["hinges.shoulder.angles=[0.2, 0.4, -0.3]",
+    for sc in (small(), load_scenario(HUB_PLATE, [UNDAMPED, "hinges.shoulder.angles=[0.2, 0.4, -0.3]",
                                                  'hinges.shoulder.sequence="312"',
                                                  "hinges.shoulder.free=[true, true, false]"])):
         sim = Simulator(sc, cache_dir=False)

@@ -46,21 +46,26 @@ Outputs (one row per output time ``k * output_step``, k = 0..round(duration / ou
     interpolation (exact when ``output_step`` is a multiple of ``step``).
 
 Cache: ``.npz`` files (``allow_pickle=False``) under ``$SADACS_CACHE_DIR/beam_truth/``
-(default ``~/.cache/sadacs/beam_truth/``), keyed by sha256 of every argument (EA and
-output_step resolved to numbers), this module's model version and Exudyn's version. Written to a
-temporary file and renamed; an unreadable entry is deleted and recomputed.
+(default ``~/.cache/sadacs/beam_truth/``; ``cache_dir``: a root path, or False for none), keyed by
+the sha256 of a canonical JSON of every argument (EA and output_step resolved to numbers) and
+:func:`code_version` (``MODEL_VERSION``, a hash of this module's source, Exudyn's version). Each
+entry stores that key (digest, text, version) and is used only when it equals the requested one;
+otherwise it is recomputed and overwritten. Written to a temporary file unique to the writer and
+renamed (atomic); an unreadable entry is deleted and recomputed.
 """
 from __future__ import annotations
 
-import hashlib
+import functools
 import json
 import math
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from sadacs.craig_bampton import (atomic_savez, canonical_json, key_arrays, key_digest, safe_name,
+                                  source_digest, stored_key)
 
 MODEL_VERSION = "beam_truth-1"
 KRB_EA = 7.0e10 * 4.0e-4          # E A of the Kane-Ryan-Banerjee beam, N
@@ -85,36 +90,55 @@ def _cache_dir(cache_dir) -> Path | None:
     return cache_root(cache_dir, "beam_truth")
 
 
-def _key(args: dict) -> str:
+@functools.lru_cache(maxsize=None)
+def code_version() -> str:
+    """This module's model version, a hash of its source and Exudyn's version (once per process)."""
     import exudyn
-    h = hashlib.sha256()
-    h.update(json.dumps(args, sort_keys=True).encode())
-    h.update(f"\0{MODEL_VERSION}\0exudyn-{exudyn.__version__}".encode())
-    return h.hexdigest()
+    return f"{MODEL_VERSION};src={source_digest(('reference.beam_truth',))[:24]};exudyn={exudyn.__version__}"
 
 
-def _load(path: Path):
+source_digest(("reference.beam_truth",))     # at import: the version of the code this process runs
+
+
+def _key_text(args: dict, version: str | None = None) -> str:
+    return canonical_json({"cache": "beam_truth", "args": args,
+                           "version": code_version() if version is None else version})
+
+
+def _key(args: dict) -> str:
+    return key_digest(_key_text(args))
+
+
+def _entry_path(root: Path, args: dict, key: str) -> Path:
+    tag = safe_name(f"{args['element']}-W{args['W']:g}-n{args['n_elements']}")
+    return root / f"{tag}-{key[:32]}.npz"
+
+
+def _load(path: Path, key: str, key_text: str, version: str):
+    """(data, meta), or None if absent, made from another key (left to be overwritten) or
+    unreadable/inconsistent (then deleted)."""
     if not path.exists():
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
+            if stored_key(z) != (key, key_text, version):
+                return None
             cols = [str(c) for c in z["columns"]]
             data = z["data"].copy()
             meta = json.loads(str(z["meta"]))
-        if cols != COLUMNS:
+        if cols != COLUMNS or data.ndim != 2 or data.shape[1] != len(COLUMNS):
             raise ValueError("columns")
         return data, meta
-    except Exception:      # a corrupt or foreign entry is recomputed, never trusted
+    except Exception:      # a corrupt entry is recomputed, never trusted
         path.unlink(missing_ok=True)
         return None
 
 
-def _save(path: Path, data: np.ndarray, meta: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.part.npz")
-    np.savez(tmp, data=np.asarray(data, float), columns=np.array(COLUMNS, dtype=str),
-             meta=np.array(json.dumps(meta)))
-    os.replace(tmp, path)
+def _save(path: Path, data: np.ndarray, meta: dict, key: str, key_text: str, version: str) -> None:
+    arrays = dict(data=np.asarray(data, float), columns=np.array(COLUMNS, dtype=str),
+                  meta=np.array(json.dumps(meta)))
+    arrays.update(key_arrays(key, key_text, version))
+    atomic_savez(path, arrays)
 
 
 def _simulate(W, T, L, EI, rhoA, EA, n_elements, step, duration, element):
@@ -211,10 +235,12 @@ def run_spin_up_truth(W=6.0, T=15.0, L=10.0, EI=14000.0, rhoA=1.2, EA=None, n_el
             "duration": float(duration), "element": element, "output_step": float(output_step)}
     if n_elements < 1 or min(T, L, EI, rhoA, EA, step, duration, output_step) <= 0:
         raise ValueError(f"invalid beam truth arguments: {args}")
-    key = _key(args)
+    version = code_version()
+    key_text = _key_text(args, version)
+    key = key_digest(key_text)
     root = _cache_dir(cache_dir)
-    path = None if root is None else root / f"{element}-W{W:g}-n{n_elements}-{key[:32]}.npz"
-    hit = None if path is None else _load(path)
+    path = None if root is None else _entry_path(root, args, key)
+    hit = None if path is None else _load(path, key, key_text, version)
     if hit is not None:
         data, meta = hit
         meta["from_cache"] = True
@@ -233,7 +259,10 @@ def run_spin_up_truth(W=6.0, T=15.0, L=10.0, EI=14000.0, rhoA=1.2, EA=None, n_el
                                 np.interp(to, t, phi)])
         meta["key"] = key
         if path is not None:
-            _save(path, data, meta)
+            try:
+                _save(path, data, meta, key, key_text, version)
+            except OSError:
+                pass
         meta["from_cache"] = False
     df = pd.DataFrame(data, columns=COLUMNS)
     df.attrs.update(meta)

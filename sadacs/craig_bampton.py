@@ -18,13 +18,19 @@ A rigid component reduces to the 6 coordinates of its rigid motion at the compon
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import hashlib
+import importlib.util
 import json
 import os
+import re
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -32,6 +38,7 @@ import scipy.sparse.linalg as spla
 from .components import (FEComponent, RigidComponentModel, mass_properties_from_rigid_mass,
                          rigid_mass_matrix, rigid_modes, transport)
 
+#: hand-maintained part of the reduction code version (see :func:`reduction_code_version`)
 CACHE_VERSION = "cb-1"
 
 
@@ -243,81 +250,259 @@ def reduce_rigid(comp: RigidComponentModel) -> ReducedComponent:
 # ---------------------------------------------------------------------------------------------
 # on-disk cache of reductions: npz without pickle, keyed by a hash of the inputs
 # ---------------------------------------------------------------------------------------------
+#
+# Every entry stores the full key it was made from: ``cache_key`` (sha256 hex digest),
+# ``cache_key_text`` (the canonical JSON the digest was computed from, which names the code
+# version) and ``cache_version``. An entry is used only when all three equal the requested ones;
+# a foreign entry (e.g. a file renamed to another entry's name), an entry made by other code, or
+# one without a key is treated as absent: recomputed and overwritten. An unreadable or
+# inconsistent entry is deleted and recomputed. The file name (a sanitised component name and
+# the digest's first 32 hex digits) only locates the entry; it is never trusted.
+#
+# The helpers below (code version, name sanitising, key verification, atomic writes) are shared
+# with the reference-side caches (``reference.result_cache``, ``reference.beam_truth``).
+
+#: modules whose source determines a reduction: their bytes are hashed into the code version
+REDUCTION_MODULES = ("sadacs.fe", "sadacs.components", "sadacs.craig_bampton")
+#: the arrays of an entry that hold its key
+KEY_FIELDS = ("cache_key", "cache_key_text", "cache_version")
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
+
 
 def default_cache_dir() -> Path:
-    return Path(os.environ.get("SADACS_CACHE_DIR", Path.home() / ".cache" / "sadacs"))
+    env = os.environ.get("SADACS_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "sadacs"
 
 
-def reduction_key(comp: FEComponent) -> str:
-    """Hash of everything that determines the reduction: mesh spec or matrices, material,
-    interface and sensor node sets, mode count, code version."""
+@functools.lru_cache(maxsize=None)
+def source_digest(modules: tuple[str, ...]) -> str:
+    """sha256 hex digest of the source files (bytes) of the named modules, in the given order.
+    Computed once per process per module tuple; the modules are located, not imported anew."""
     h = hashlib.sha256()
-    h.update(CACHE_VERSION.encode())
+    for name in modules:
+        spec = importlib.util.find_spec(name)
+        origin = getattr(spec, "origin", None)
+        h.update(name.encode() + b"\0")
+        try:
+            h.update(Path(origin).read_bytes())
+        except (OSError, TypeError):    # no source file: the name alone (and the hand constant)
+            h.update(b"?")
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def reduction_code_version() -> str:
+    """Version of the code that makes a reduction: the hand constant, a hash of the source of
+    ``REDUCTION_MODULES`` and the numpy/scipy versions. Once per process."""
+    return (f"{CACHE_VERSION};src={source_digest(REDUCTION_MODULES)[:24]};"
+            f"numpy={np.__version__};scipy={scipy.__version__}")
+
+
+def safe_name(name, max_len: int = 40) -> str:
+    """A user-given name as a file-name tag: only ``[A-Za-z0-9_-]`` (every other run of characters
+    becomes one ``_``), no leading/trailing ``_``/``-``, at most ``max_len`` characters, never
+    empty. Not unique: the key digest next to it in a file name carries the identity."""
+    tag = _UNSAFE.sub("_", str(name)).strip("_-")[:max_len].rstrip("_-")
+    return tag or "x"
+
+
+def canonical_json(d) -> str:
+    """The canonical text of a key: sorted keys, no whitespace, arrays as lists."""
+    return json.dumps(d, sort_keys=True, separators=(",", ":"), default=_json_default)
+
+
+def key_digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def key_arrays(key: str, key_text: str, version: str) -> dict:
+    """The arrays that record an entry's key (unicode, loadable without pickle)."""
+    return {"cache_key": np.array(key), "cache_key_text": np.array(key_text),
+            "cache_version": np.array(version)}
+
+
+def stored_key(z) -> tuple[str, str, str] | None:
+    """(key, key text, version) stored in an open npz, or None for an entry without a key."""
+    if not all(f in z.files for f in KEY_FIELDS):
+        return None
+    return tuple(str(z[f][()]) for f in KEY_FIELDS)
+
+
+def atomic_savez(path: Path, arrays: dict) -> None:
+    """Write an ``.npz`` to a temporary file unique to this writer (pid and a random token, in the
+    same directory, created exclusively) and rename it over ``path`` (``os.replace``, atomic):
+    readers see the old entry or the new one, never a partial one, and concurrent writers of one
+    entry cannot mix their bytes (the last rename wins, each file whole)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(8)}.tmp")
+    try:
+        with open(tmp, "xb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (set, frozenset)):
+        return sorted(x, key=repr)
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON-able in a cache key: {type(x).__name__}")
+
+
+def _array_digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def reduction_key_text(comp: FEComponent, keep_shapes: bool = False, version: str | None = None) -> str:
+    """Canonical JSON of everything that determines the reduction: component name, mesh spec (or,
+    without one, a digest of the matrices and nodes), node count, interface and sensor names,
+    points and node sets, mode count, whether full shapes are kept, and the code version."""
+    d = {"cache": "reduction",
+         "version": reduction_code_version() if version is None else version,
+         "name": comp.name, "n_nodes": int(comp.n_nodes),
+         "fixed_interface_modes": int(comp.fixed_interface_modes), "keep_shapes": bool(keep_shapes)}
     if comp.spec:
-        h.update(json.dumps(comp.spec, sort_keys=True, default=str).encode())
+        d["spec"] = comp.spec
     else:
-        for A in (comp.M, comp.K):
-            A = A.tocsr()
-            for arr in (A.indptr, A.indices, A.data):
-                h.update(np.ascontiguousarray(arr).tobytes())
-        h.update(np.ascontiguousarray(comp.nodes).tobytes())
-    h.update(str(comp.fixed_interface_modes).encode())
-    for group in (comp.interfaces, comp.sensors):
-        for s in group:
-            h.update(s.name.encode())
-            h.update(np.ascontiguousarray(s.point, dtype=float).tobytes())
-            h.update(np.ascontiguousarray(s.nodes, dtype=np.int64).tobytes())
-    return h.hexdigest()[:32]
+        M, K = comp.M.tocsr(), comp.K.tocsr()
+        d["matrices"] = _array_digest(M.indptr, M.indices, M.data, K.indptr, K.indices, K.data,
+                                      np.asarray(comp.nodes, float))
+    for label, group in (("interfaces", comp.interfaces), ("sensors", comp.sensors)):
+        d[label] = [{"name": s.name, "point": [float(x) for x in np.asarray(s.point, float).ravel()],
+                     "nodes": _array_digest(np.asarray(s.nodes, np.int64)), "count": int(len(s.nodes))}
+                    for s in group]
+    return canonical_json(d)
+
+
+def reduction_key(comp: FEComponent, keep_shapes: bool = False) -> str:
+    """sha256 hex digest of :func:`reduction_key_text` (the identity of a reduction)."""
+    return key_digest(reduction_key_text(comp, keep_shapes))
+
+
+def reduction_path(cache_dir: Path, comp: FEComponent, key: str) -> Path:
+    """Where an entry lives: ``<cache_dir>/<sanitised name>-<digest[:32]>.npz`` (never outside
+    ``cache_dir``, whatever the component's name)."""
+    return Path(cache_dir) / f"{safe_name(comp.name)}-{key[:32]}.npz"
+
+
+class StaleEntry(LookupError):
+    """A readable cache entry that was made from another key (or without one): not to be used."""
 
 
 _FIELDS = ("M", "K", "omega_fixed", "interface_points", "interface_maps", "sensor_points",
            "sensor_maps", "com", "inertia")
 
 
-def save_reduced(path: Path, rc: ReducedComponent) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def save_reduced(path: Path, rc: ReducedComponent, key: str | None = None,
+                 key_text: str | None = None, version: str | None = None) -> None:
+    """Write an entry atomically; with ``key``/``key_text`` it records the key it was made from
+    (``version`` default: the current reduction code version)."""
     arrays = {f: getattr(rc, f) for f in _FIELDS}
     arrays["meta"] = np.array(json.dumps({
         "name": rc.name, "n_fixed": rc.n_fixed, "interface_names": rc.interface_names,
         "sensor_names": rc.sensor_names, "mass": rc.mass, "n_nodes": rc.n_nodes, "rigid": rc.rigid}))
     if rc.shapes is not None:
         arrays["shapes"] = rc.shapes
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)   # atomic: an interrupted run never leaves a half-written entry
+    if key is not None:
+        if key_text is None or key_digest(key_text) != key:
+            raise ValueError("save_reduced: key must be the sha256 of key_text")
+        arrays.update(key_arrays(key, key_text, reduction_code_version() if version is None else version))
+    atomic_savez(Path(path), arrays)
 
 
-def load_reduced(path: Path) -> ReducedComponent:
+def load_reduced(path: Path, key: str | None = None, key_text: str | None = None,
+                 version: str | None = None) -> ReducedComponent:
+    """Read an entry. With ``key`` (and ``key_text``; ``version`` default: the current code
+    version), the stored key must equal the requested one, else :class:`StaleEntry`; any other
+    error means the entry is unreadable or inconsistent (corrupt)."""
     with np.load(path, allow_pickle=False) as z:
+        got = stored_key(z)
+        if key is not None:
+            want = (key, key_text, reduction_code_version() if version is None else version)
+            if got != want:
+                raise StaleEntry(f"{path}: made from another key" if got else f"{path}: no key stored")
         meta = json.loads(str(z["meta"]))
         kw = {f: z[f] for f in _FIELDS}
         shapes = z["shapes"] if "shapes" in z.files else None
-    return ReducedComponent(
+    rc = ReducedComponent(
         name=meta["name"], n_fixed=meta["n_fixed"], interface_names=tuple(meta["interface_names"]),
         sensor_names=tuple(meta["sensor_names"]), mass=meta["mass"], n_nodes=meta["n_nodes"],
         rigid=meta["rigid"], shapes=shapes, **kw)
+    _check_consistent(rc)
+    return rc
+
+
+def _check_consistent(rc: ReducedComponent) -> None:
+    """Shapes of a loaded entry agree with each other (a truncated/garbled entry fails here)."""
+    n, m, s = rc.M.shape[0], len(rc.interface_names), len(rc.sensor_names)
+    ok = (rc.M.shape == (n, n) and rc.K.shape == (n, n) and rc.omega_fixed.shape == (rc.n_fixed,)
+          and n == rc.n_fixed + (6 if rc.rigid else 6 * m)
+          and rc.interface_points.shape == (m, 3) and rc.interface_maps.shape == (m, 6, n)
+          and rc.sensor_points.shape == (s, 3) and rc.sensor_maps.shape == (s, 6, n)
+          and rc.com.shape == (3,) and rc.inertia.shape == (3, 3)
+          and (rc.shapes is None or rc.shapes.shape == (3 * rc.n_nodes, n))
+          and all(np.isfinite(a).all() for a in (rc.M, rc.K, rc.omega_fixed)))
+    if not ok:
+        raise ValueError(f"inconsistent reduction entry for {rc.name!r}")
+
+
+# hash the sources now, at import, so that the version describes the code this process runs
+# (not a later edit of the files)
+source_digest(REDUCTION_MODULES)
 
 
 def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes: bool = False,
                   stats: dict | None = None) -> ReducedComponent:
-    """:func:`reduce_component` through the on-disk cache (``cache_dir=False`` disables it)."""
+    """:func:`reduce_component` through the on-disk cache (``cache_dir=False`` disables it;
+    None: :func:`default_cache_dir`). An entry is used only if the key stored in it equals this
+    component's (:func:`reduction_key_text`, code version included); ``stats`` counts
+    ``reductions``, ``cache_hits`` and ``cache_rejected`` (entries present under the name but made
+    from another key, which are then overwritten)."""
     if cache_dir is False:
         return reduce_component(comp, keep_shapes)
     cache_dir = Path(cache_dir) if cache_dir else default_cache_dir()
-    path = cache_dir / f"{comp.name}-{reduction_key(comp)}{'-s' if keep_shapes else ''}.npz"
+    version = reduction_code_version()
+    key_text = reduction_key_text(comp, keep_shapes, version)
+    key = key_digest(key_text)
+    path = reduction_path(cache_dir, comp, key)
     if path.exists():
         try:
-            rc = load_reduced(path)
+            rc = load_reduced(path, key, key_text, version)
+            if (rc.name, rc.n_nodes, rc.interface_names, rc.sensor_names) != (
+                    comp.name, comp.n_nodes, tuple(i.name for i in comp.interfaces),
+                    tuple(s.name for s in comp.sensors)) or (keep_shapes and rc.shapes is None):
+                raise ValueError("entry does not describe this component")
             if stats is not None:
                 stats["cache_hits"] = stats.get("cache_hits", 0) + 1
             return rc
-        except Exception:  # a corrupt entry is recomputed, never trusted
-            path.unlink(missing_ok=True)
+        except StaleEntry:      # made from another key: absent; recomputed and overwritten below
+            if stats is not None:
+                stats["cache_rejected"] = stats.get("cache_rejected", 0) + 1
+        except Exception:       # a corrupt entry is deleted and recomputed, never trusted
+            with contextlib.suppress(OSError):
+                path.unlink()
     rc = reduce_component(comp, keep_shapes)
     if stats is not None:
         stats["reductions"] = stats.get("reductions", 0) + 1
     try:
-        save_reduced(path, rc)
+        save_reduced(path, rc, key, key_text, version)
     except OSError:
         pass
     return rc

@@ -7,24 +7,24 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from sadacs.cli import _add_common, _cache, _output_path, build_parser, run
+from sadacs.cli import add_common, cache_arg, output_path, build_parser, run
 
 
 def cmd_reference(args) -> int:
     from sadacs.scenario import load_scenario
     from sadacs.simulate import write_table
 
-    out = _output_path(args)
+    out = output_path(args)
     sc = load_scenario(args.file, args.overrides, args.variant)
     if args.rigid:
         from reference.pinocchio_run import run_rigid
-        res = run_rigid(sc, cache_dir=_cache(args))
+        res = run_rigid(sc, cache_dir=cache_arg(args))
         write_table(res.to_frame(), out)
         print(f"{sc.name}: Pinocchio rigid run, {res.counters['steps']} steps, "
               f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
         return 0
     from reference.exudyn_run import run_reference
-    ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=_cache(args),
+    ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=cache_arg(args),
                         use_cache=not args.no_cache)
     write_table(ref.result.to_frame(), out)
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
@@ -37,7 +37,7 @@ def cmd_compare(args) -> int:
     from comparisons.compare import compare_scenario
 
     summary = compare_scenario(args.file, args.out, args.overrides, args.variant, repeats=args.repeats,
-                               matched=not args.no_matched, cache_dir=_cache(args),
+                               matched=not args.no_matched, cache_dir=cache_arg(args),
                                progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
     if summary["failed"]:
         print(f"{summary['scenario']}: FAILED: " + "; ".join(summary["failed"]))
@@ -56,7 +56,7 @@ def cmd_gate(args) -> int:
     if args.mutants:
         table = run_mutants(args.scenario or None, Path(args.thresholds or THRESHOLDS),
                             Path(args.baseline or BASELINE), GATE_REPORT,
-                            log=lambda m: print(m, file=sys.stderr))
+                            log=lambda m: print(m, file=sys.stderr), cache_dir=cache_arg(args))
         bad = [f"{n}: {m}" for n, row in table.items() for m, (v, _) in row.items()
                if v in ("MISSED", "FAIL")]
         for b in bad:
@@ -65,14 +65,14 @@ def cmd_gate(args) -> int:
         return 1 if bad else 0
     return run_gate(args.scenario or None, args.overrides, Path(args.thresholds or THRESHOLDS),
                     Path(args.baseline or BASELINE), args.update_baseline,
-                    log=lambda m: print(m, file=sys.stderr))
+                    log=lambda m: print(m, file=sys.stderr), cache_dir=cache_arg(args))
 
 
 
 def main(argv: list[str] | None = None) -> int:
     ap, sub = build_parser()
     p = sub.add_parser("reference", help="the high-fidelity reference (Exudyn), or --rigid (Pinocchio)")
-    _add_common(p)
+    add_common(p)
     p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
     p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
     p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_reference)
 
     p = sub.add_parser("compare", help="fast solver against the reference: tables, figures, report")
-    _add_common(p)
+    add_common(p)
     p.add_argument("--out", default=None, help="report folder (default runs/<scenario name>; the committed reports/ are written by python -m comparisons.report_all)")
     p.add_argument("--repeats", type=int, default=3, help="timed repeats of the fast solver (median)")
     p.add_argument("--no-matched", action="store_true", help="skip the matched-accuracy reference sweep")
@@ -96,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--thresholds", default=None, help="thresholds file (default comparisons/gate_thresholds.toml)")
     p.add_argument("--baseline", default=None, help="baseline file (default reports/gate_baseline.json)")
     p.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
+    p.add_argument("--cache-dir", default=None,
+                   help="cache root (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
     p.add_argument("--mutants", action="store_true",
                    help="mutation-test the gate: every applicable mutant must fail it (writes reports/gate.md)")
     p.set_defaults(func=cmd_gate, file="(gate)")

@@ -255,7 +255,8 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
     if spin:
         # the case the method is known to get wrong: a geometrically exact beam is the truth;
         # the constant-stiffness FFRF reference is measured on it too (and is expected to fail)
-        refi, ref_df, truth_rows = _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size)
+        refi, ref_df, truth_rows = _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size,
+                                                  cache_dir)
     else:
         def fast_error(truth):
             return headline(compare_tables(fast_df, truth, ew, rigid_df=rigid_df, size=size))[0]
@@ -308,15 +309,15 @@ def _refinement(sc, run_at, rigid_df, ew, fast_error, progress, size):
     return refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size)
 
 
-def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size):
+def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size, cache_dir=None):
     """Truth of a spin-up scene: the geometrically exact beam; its error bar from halving its step.
     The FFRF reference is run once and measured on it (its failure is the expected result)."""
     from types import SimpleNamespace
 
     from reference.beam_truth import spin_up_truth_for
     progress(f"[{sc.name}] geometrically exact truth (steps 2e-3 and 1e-3)")
-    t1 = spin_up_truth_for(sc, step=2e-3)
-    t2 = spin_up_truth_for(sc, step=1e-3)
+    t1 = spin_up_truth_for(sc, step=2e-3, cache_dir=cache_dir)
+    t2 = spin_up_truth_for(sc, step=1e-3, cache_dir=cache_dir)
     cols = [c for c in t2.columns if c.startswith("sensor.")]     # the root angle is the input
     d = compare_tables(t1, t2, ew, columns=cols, rigid_df=rigid_df, size=size)
     est = {r["column"]: r["flex_nrms"] / 3.0 for r in d}     # second order in time

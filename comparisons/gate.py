@@ -70,7 +70,8 @@ def _truth(sc, spec: dict, reference_fn, cache_dir=None):
     """(truth table, truth at half the step or None, causes)."""
     if spec.get("truth") == "beam":
         from reference.beam_truth import spin_up_truth_for
-        return spin_up_truth_for(sc, step=2e-3), spin_up_truth_for(sc, step=1e-3), []
+        return (spin_up_truth_for(sc, step=2e-3, cache_dir=cache_dir),
+                spin_up_truth_for(sc, step=1e-3, cache_dir=cache_dir), [])
     if reference_fn is None:
         from reference.exudyn_run import run_reference as reference_fn
     h = sc.reference.step if sc.reference.step != "auto" else sc.solver.step / 4

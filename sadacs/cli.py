@@ -15,16 +15,19 @@ from pathlib import Path
 import numpy as np
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
+def add_common(p: argparse.ArgumentParser) -> None:
+    """The arguments every scenario command takes: FILE, --set, --variant, --cache-dir."""
     p.add_argument("file", help="scenario TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one key of the file (TOML value); repeatable")
     p.add_argument("--variant", default=None, help="apply a variant shipped in the file, e.g. 'ci'")
     p.add_argument("--cache-dir", default=None,
-                   help="reduction/mode cache (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
+                   help="cache root: reductions, reference results, beam truths (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
 
 
-def _cache(args):
+def cache_arg(args):
+    """``--cache-dir`` as the ``cache_dir`` argument of the library: None (default), False
+    (``none``: no caching) or a path."""
     if args.cache_dir is None:
         return None
     return False if args.cache_dir.lower() == "none" else Path(args.cache_dir)
@@ -58,7 +61,7 @@ def cmd_modes(args) -> int:
     from .system import build_system
 
     sc = load_scenario(args.file, args.overrides, args.variant)
-    system = build_system(sc, _cache(args))
+    system = build_system(sc, cache_arg(args))
     comps = {}
     for b, c in zip(sc.bodies, system.comps):
         comps.setdefault(b.component, {
@@ -108,7 +111,8 @@ def checked_output(path, suffixes: tuple[str, ...], scenario_file=None, force: b
     return out
 
 
-def _output_path(args) -> Path:
+def output_path(args) -> Path:
+    """``-o`` of a table-writing command, checked (:func:`checked_output`)."""
     return checked_output(args.output, (".csv", ".parquet"), args.file, getattr(args, "force", False))
 
 
@@ -116,12 +120,12 @@ def cmd_simulate(args) -> int:
     from .scenario import load_scenario
     from .simulate import simulate
 
-    out = _output_path(args)
+    out = output_path(args)
     log = checked_output(args.log, (".json",), args.file, args.force, "--log") if args.log else None
     if log is not None and log.resolve() == out.resolve():
         raise ValueError(f"--log {log}: is the output table")
     sc = load_scenario(args.file, args.overrides, args.variant)
-    res = simulate(sc, _cache(args), progress=None if not args.quiet else False)
+    res = simulate(sc, cache_arg(args), progress=None if not args.quiet else False)
     res.write(out)
     c = res.counters
     if not args.quiet:
@@ -141,7 +145,7 @@ def cmd_linearize(args) -> int:
     from .simulate import Simulator
 
     sc = load_scenario(args.file, args.overrides, args.variant)
-    sim = Simulator(sc, _cache(args))
+    sim = Simulator(sc, cache_arg(args))
     lm = linearize(sim)
     out = linearize_json(sim, lm)
     if args.json:
@@ -171,7 +175,7 @@ def cmd_sweep(args) -> int:
     if args.output:
         checked_output(args.output, (".csv", ".parquet"), args.file, args.force)
     df = sweep(args.file, vary, args.overrides, args.variant, workers=args.workers,
-               scheduler=args.scheduler, cache_dir=_cache(args), progress=not args.quiet)
+               scheduler=args.scheduler, cache_dir=cache_arg(args), progress=not args.quiet)
     if args.output:
         write_table(df, Path(args.output))
         print(f"sweep: {len(df)} runs -> {args.output}", file=sys.stderr)
@@ -187,14 +191,14 @@ def build_parser():
     ap = argparse.ArgumentParser(prog="sadacs", description="Fast flexible-multibody simulation (SADACS) and its verification against a high-fidelity reference.")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("modes", help="component and system modes at the initial configuration")
-    _add_common(p)
+    add_common(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--angles", action="append", default=[], metavar="HINGE=a1,a2,a3",
                    help="evaluate at these Euler angles (rad) instead of the initial ones")
     p.set_defaults(func=cmd_modes)
 
     p = sub.add_parser("simulate", help="the fast SADACS solver")
-    _add_common(p)
+    add_common(p)
     p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
     p.add_argument("--log", help="write counters and the mode-update log to this JSON file")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -202,12 +206,12 @@ def build_parser():
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("linearize", help="state-space model at the initial configuration: poles, zeros, D")
-    _add_common(p)
+    add_common(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_linearize)
 
     p = sub.add_parser("sweep", help="a parameter study over scenario variants (locally or on Dask)")
-    _add_common(p)
+    add_common(p)
     p.add_argument("--vary", action="append", default=[], metavar="KEY=[v1,v2,...]",
                    help="a key and its values (TOML array); repeatable: the Cartesian product is run")
     p.add_argument("-o", "--output", default=None, help="table of results (.csv or .parquet); default stdout")

@@ -1,27 +1,85 @@
 """Scenario files: the TOML contract of ``../shared/SCENARIOS.md``, validated before any work.
 
-``load_scenario(path, overrides)`` parses the file, applies ``--set KEY=VALUE`` overrides,
+``load_scenario(path, overrides)`` reads the file, applies ``--set KEY=VALUE`` overrides,
 validates the schema (unknown keys, types, units, ranges) and the cross-references (component
 and interface names, a single tree of hinges, sensor points inside the mesh, free axes for
 gimbal loads...). Every refusal is a :class:`ScenarioError` whose message names the file, the
 key path and the reason. The result is an immutable :class:`Scenario` (frozen pydantic models).
+Validation builds no mesh and assembles no matrix: it is cheap (milliseconds) for any input.
+
+What is refused, beyond names, ranges and references:
+
+* Types are strict: a number is a TOML integer or float (``mass = 300`` is fine), never a
+  boolean or a string (``step = true`` and ``step = "3"`` are refused); a boolean is ``true`` or
+  ``false``, never a number; an integer key (``divisions``, ``axis``, ...) takes no float.
+* Every number is finite: ``nan`` and ``inf`` are refused in every key.
+* Time: ``solver.step`` not longer than ``solver.duration`` and the duration a whole number of
+  steps (to 0.1 %: the samples are ``k * step`` up to ``round(duration / step)``, so the run
+  would otherwise end early or late); a numeric ``reference.step`` not longer than
+  ``solver.step`` (the reference takes at most one sample interval per step, so a longer one
+  would silently run at ``solver.step``); ``reference.min_step`` not above a numeric
+  ``reference.step``.
+* Size limits, checked from the file before anything is allocated (machine: 24 GiB, 2 cores):
+  :data:`MAX_NODES` nodes per box component (hex27: (2nx+1)(2ny+1)(2nz+1), hex8/hex8i:
+  (nx+1)(ny+1)(nz+1)) and :data:`MAX_SAMPLES` output samples (``duration / step + 1``).
+* ``fixed_interface_modes`` of a box above its interior degrees of freedom (3 x the nodes on no
+  interface patch, counted on the node grid; files and overrides only: see
+  :func:`parse_scenario`).
+* Angles (hinge ``angles``, controller ``command.angle``) beyond 2 pi in magnitude: radians
+  are expected, and such a value is almost surely in degrees (the message converts it).
+* File-level problems: a missing, unreadable, empty, binary or non-UTF-8 file, a directory, a
+  file above :data:`MAX_FILE_BYTES`, TOML nested too deeply for the parser, malformed
+  ``[variants]``, ``--set`` overrides without ``=``, with a value that is not one TOML value, or
+  that set a key inside a number or a string.
 """
 from __future__ import annotations
 
+import json
+import math
 import tomllib
+from datetime import date, datetime, time
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (AllowInfNan, BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator,
+                      model_validator)
 
 from .gimbal import SEQUENCES
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Quat = Annotated[list[float], Field(min_length=4, max_length=4)]
+#: A number: a TOML integer or float (ints are converted to float), finite; never a boolean or a
+#: string.
+Num = Annotated[float, Strict(), AllowInfNan(False)]
+#: An integer: a TOML integer, never a float or a boolean.
+Int = Annotated[int, Strict()]
+#: A boolean: ``true`` / ``false``, never a number or a string.
+Bool = Annotated[bool, Strict()]
+Str = Annotated[str, Strict()]
+
+Vec3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
+Quat = Annotated[list[Num], Field(min_length=4, max_length=4)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
-Bool3 = Annotated[list[bool], Field(min_length=3, max_length=3)]
+Bool3 = Annotated[list[Bool], Field(min_length=3, max_length=3)]
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+#: Largest box mesh accepted, in nodes per component. The Craig-Bampton reduction factorises
+#: the interior stiffness with SuperLU; measured on this 24 GiB, 2-core machine (hex27 slab,
+#: one face interface, 20 modes): 19,159 nodes 1.0 GB peak and 18 s, 54,225 nodes 3.7 GB and
+#: 141 s; the memory grows like nodes^1.3, so 200,000 nodes is ~20 GB (and ~30 min), about what
+#: fits. Blockier meshes fill in more.
+MAX_NODES = 200_000
+#: Largest number of output samples ``duration / step + 1``: the output table alone is
+#: samples x (1 + channel components) x 8 bytes (2e7 samples x 20 columns: 3.4 GB), and the run
+#: costs at least one rigid-body RK4 step per sample.
+MAX_SAMPLES = 20_000_000
+#: Largest scenario file read (real ones are a few kB).
+MAX_FILE_BYTES = 16 * 2**20
+#: The time grid ``k * step``, ``k <= round(duration / step)``, must end within this fraction
+#: of ``duration``.
+DURATION_REL_TOL = 1e-3
+#: Relative slack of the step comparisons (``reference.step <= solver.step``...), so that
+#: values equal up to rounding are accepted.
+_STEP_SLACK = 1e-9
 
 
 class ScenarioError(ValueError):
@@ -29,7 +87,7 @@ class ScenarioError(ValueError):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _unit_quat(q: list[float]) -> list[float]:
@@ -39,17 +97,25 @@ def _unit_quat(q: list[float]) -> list[float]:
     return [float(x) / n for x in q]
 
 
+def _radians(v: float, what: str) -> float:
+    """Refuse an angle that only makes sense in degrees (|v| > 2 pi), with the conversion."""
+    if abs(v) > 2 * math.pi:
+        raise ValueError(f"{what} = {v:g} is beyond 2 pi in magnitude: angles are in radians; "
+                         f"did you mean {math.radians(v):.4f}? (radians({v:g} deg))")
+    return v
+
+
 class Material(_Model):
-    E: float = Field(gt=0, description="Young's modulus, Pa")
-    nu: float = Field(gt=-1.0, lt=0.5, description="Poisson ratio")
-    rho: float = Field(gt=0, description="density, kg/m^3")
+    E: Num = Field(gt=0, description="Young's modulus, Pa")
+    nu: Num = Field(gt=-1.0, lt=0.5, description="Poisson ratio")
+    rho: Num = Field(gt=0, description="density, kg/m^3")
 
 
 class Patch(_Model):
     """An interface or sensor location: a face of the box, or a point (with optional radius)."""
     face: Literal["x-", "x+", "y-", "y+", "z-", "z+"] | None = None
     point: Vec3 | None = None
-    radius: float | None = Field(default=None, gt=0, description="m; nodes within radius of the point")
+    radius: Num | None = Field(default=None, gt=0, description="m; nodes within radius of the point")
 
     @model_validator(mode="after")
     def _one_of(self):
@@ -76,10 +142,10 @@ class BoxComponent(_Component):
     shape: Literal["box"]
     size: Vec3
     corner: Vec3 = [0.0, 0.0, 0.0]
-    divisions: Annotated[list[int], Field(min_length=3, max_length=3)]
+    divisions: Annotated[list[Int], Field(min_length=3, max_length=3)]
     element: Literal["hex27", "hex8i", "hex8"] = "hex27"
-    material: str
-    fixed_interface_modes: int = Field(ge=0)
+    material: Str
+    fixed_interface_modes: Int = Field(ge=0)
     interfaces: dict[str, Patch]
     sensors: dict[str, Patch] = {}
 
@@ -97,12 +163,23 @@ class BoxComponent(_Component):
             raise ValueError("divisions must be at least 1 along every axis")
         return v
 
+    @property
+    def grid(self) -> tuple[int, int, int]:
+        """Grid points per axis of the mesh (``sadacs.fe.box_mesh``): 2 d + 1 (hex27), d + 1."""
+        order = 2 if self.element == "hex27" else 1
+        return tuple(order * int(d) + 1 for d in self.divisions)
+
+    @property
+    def n_nodes(self) -> int:
+        """Node count of the mesh, from the divisions alone (Python int: no overflow)."""
+        px, py, pz = self.grid
+        return px * py * pz
 
 
 class RigidComponent(_Component):
     """A rigid component: mass properties only."""
     shape: Literal["rigid"]
-    mass: float = Field(gt=0, description="kg")
+    mass: Num = Field(gt=0, description="kg")
     com: Vec3 = [0.0, 0.0, 0.0]
     inertia: Mat3
     interfaces: dict[str, Patch]
@@ -115,6 +192,8 @@ class RigidComponent(_Component):
         if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(J).max())):
             raise ValueError("inertia must be symmetric")
         ev = np.linalg.eigvalsh(J)
+        if not (np.all(np.isfinite(ev)) and np.isfinite(ev.sum())):
+            raise ValueError(f"inertia entries too large: the principal moments overflow ({ev.tolist()})")
         if ev.min() <= 0:
             raise ValueError(f"inertia must be positive definite (eigenvalues {ev.tolist()})")
         if ev.max() > ev.sum() - ev.max() + 1e-9 * ev.max():
@@ -130,13 +209,12 @@ class RigidComponent(_Component):
         return v
 
 
-
 ComponentSpec = Annotated[Union[BoxComponent, RigidComponent], Field(discriminator="shape")]
 
 
 class Body(_Model):
-    name: str
-    component: str
+    name: Str
+    component: Str
     position: Vec3 | None = None
     orientation: Quat | None = None
     velocity: Vec3 | None = None
@@ -149,10 +227,10 @@ class Body(_Model):
 
 
 class Hinge(_Model):
-    name: str
-    inboard: str
-    outboard: str
-    sequence: str = "123"
+    name: Str
+    inboard: Str
+    outboard: Str
+    sequence: Str = "123"
     p_triad: Quat = [1.0, 0.0, 0.0, 0.0]
     q_triad: Quat = [1.0, 0.0, 0.0, 0.0]
     free: Bool3 = [False, False, False]
@@ -187,14 +265,21 @@ class Hinge(_Model):
             raise ValueError("must be non-negative")
         return v
 
+    @field_validator("angles")
+    @classmethod
+    def _rad(cls, v):
+        for k, a in enumerate(v):
+            _radians(a, f"initial angle {k + 1}")       # "angle 2 = 90 is beyond 2 pi ..."
+        return v
+
 
 class Profile(_Model):
     kind: Literal["step", "pulse", "bang_bang", "versine_bang_bang", "table"]
-    peak: float = 0.0
-    start: float = 0.0
-    duration: float | None = Field(default=None, gt=0)
-    times: list[float] | None = None
-    values: list[float] | None = None
+    peak: Num = 0.0
+    start: Num = 0.0
+    duration: Num | None = Field(default=None, gt=0)
+    times: list[Num] | None = None
+    values: list[Num] | None = None
 
     @model_validator(mode="after")
     def _complete(self):
@@ -211,12 +296,12 @@ class Profile(_Model):
 
 
 class Load(_Model):
-    name: str | None = None
+    name: Str | None = None
     kind: Literal["gimbal_torque", "body_torque", "body_force"]
-    hinge: str | None = None
-    axis: int | None = Field(default=None, ge=1, le=3)
-    body: str | None = None
-    sensor: str | None = None
+    hinge: Str | None = None
+    axis: Int | None = Field(default=None, ge=1, le=3)
+    body: Str | None = None
+    sensor: Str | None = None
     vector: Vec3 | None = None
     profile: Profile
 
@@ -238,22 +323,27 @@ class Command(_Model):
     over ``duration`` T from ``start``: (W/T)[t^2/2 + (T/2 pi)^2 (cos(2 pi t/T) - 1)] for t < T,
     then W (t - T/2)."""
     kind: Literal["slew", "hold", "spin_up"] = "slew"
-    angle: float = 0.0
-    rate: float = 0.0
-    start: float = 0.0
-    duration: float = Field(default=1.0, gt=0)
+    angle: Num = 0.0
+    rate: Num = 0.0
+    start: Num = 0.0
+    duration: Num = Field(default=1.0, gt=0)
+
+    @field_validator("angle")
+    @classmethod
+    def _rad(cls, v):
+        return _radians(v, "angle")
 
 
 class Controller(_Model):
-    name: str | None = None
+    name: Str | None = None
     kind: Literal["gimbal_pd", "attitude_pd", "inverse_inertia"]
-    hinge: str | None = None
-    axis: int | None = Field(default=None, ge=1, le=3)
-    kp: float = Field(default=0.0, ge=0)
-    kd: float = Field(default=0.0, ge=0)
+    hinge: Str | None = None
+    axis: Int | None = Field(default=None, ge=1, le=3)
+    kp: Num = Field(default=0.0, ge=0)
+    kd: Num = Field(default=0.0, ge=0)
     command: Command = Command(kind="hold")
     attitude: Quat = [1.0, 0.0, 0.0, 0.0]
-    sampled: bool = True      # gimbal_pd: false = an analog servo (continuous PD, see README)
+    sampled: Bool = True      # gimbal_pd: false = an analog servo (continuous PD, see README)
 
     @model_validator(mode="after")
     def _fields(self):
@@ -263,44 +353,58 @@ class Controller(_Model):
 
 
 class Outputs(_Model):
-    channels: list[str] = []
+    channels: list[Str] = []
 
 
 class Solver(_Model):
-    duration: float = Field(default=10.0, gt=0)
-    step: float = Field(default=0.01, gt=0, description="output and control sample period, s")
-    cutoff_hz: float = Field(default=30.0, ge=0)
-    retained_modes: int | None = Field(default=None, ge=0, description="override cutoff_hz by a count")
-    residual: bool = True
-    modal_damping: float = Field(default=0.0, ge=0, lt=1)
-    update_threshold_deg: float = Field(default=5.0, gt=0)
-    mode_updates: bool = True
-    rigid_substeps: int = Field(default=1, ge=1)
-    flexible: bool = Field(default=True, description="false: the rigid tree alone, no FB (an ablation)")
+    duration: Num = Field(default=10.0, gt=0)
+    step: Num = Field(default=0.01, gt=0, description="output and control sample period, s")
+    cutoff_hz: Num = Field(default=30.0, ge=0)
+    retained_modes: Int | None = Field(default=None, ge=0, description="override cutoff_hz by a count")
+    residual: Bool = True
+    modal_damping: Num = Field(default=0.0, ge=0, lt=1)
+    update_threshold_deg: Num = Field(default=5.0, gt=0)
+    mode_updates: Bool = True
+    rigid_substeps: Int = Field(default=1, ge=1)
+    flexible: Bool = Field(default=True, description="false: the rigid tree alone, no FB (an ablation)")
 
 
 class Reference(_Model):
-    step: float | Literal["auto"] = 1e-4
-    tolerance: float = Field(default=1e-3, gt=0)
-    min_step: float = Field(default=1e-5, gt=0)
+    step: Num | Literal["auto"] = 1e-4
+    tolerance: Num = Field(default=1e-3, gt=0)
+    min_step: Num = Field(default=1e-5, gt=0)
 
-    @field_validator("step")
+    @field_validator("step", mode="before")
     @classmethod
     def _pos(cls, v):
-        if v != "auto" and v <= 0:
-            raise ValueError("step must be positive or \"auto\"")
-        return v
+        if isinstance(v, str) and v == "auto":
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f'expected a positive number (s) or "auto", got {_describe(v)}')
+        if not math.isfinite(v) or v <= 0:
+            raise ValueError(f'step must be a positive finite number (s) or "auto", got {_describe(v)}')
+        return float(v)
 
 
 class Variant(_Model):
     """A named set of ``--set`` overrides shipped with the file (e.g. ``ci``: the CI size)."""
-    description: str = ""
-    overrides: list[str] = []
+    description: Str = ""
+    overrides: list[Str] = []
+
+    @field_validator("overrides")
+    @classmethod
+    def _syntax(cls, v):
+        for i, a in enumerate(v):
+            try:
+                _split_assignment(a)
+            except ScenarioError as e:
+                raise ValueError(f"entry {i}: {e}") from None
+        return v
 
 
 class Scenario(_Model):
-    name: str
-    description: str = ""
+    name: Str
+    description: Str = ""
     materials: dict[str, Material] = {}
     components: dict[str, ComponentSpec]
     bodies: list[Body] = Field(min_length=1)
@@ -330,8 +434,83 @@ class Scenario(_Model):
 # loading, overrides and cross-reference checks
 # ---------------------------------------------------------------------------------------------
 
+def _describe(v: Any) -> str:
+    """A value as the user wrote it, for messages (short: containers by their kind only)."""
+    if isinstance(v, bool):
+        return f"the boolean {'true' if v else 'false'}"
+    if isinstance(v, int):
+        return f"the integer {v}"
+    if isinstance(v, float):
+        return f"the number {v!r}"
+    if isinstance(v, str):
+        s = v if len(v) <= 40 else v[:37] + "..."
+        return f"the string {json.dumps(s)}"
+    if isinstance(v, list):
+        return f"an array of {len(v)} item{'s' if len(v) != 1 else ''}"
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, (datetime, date, time)):
+        return f"the date/time {v.isoformat()}"
+    if isinstance(v, BaseModel):
+        return "a table"
+    return f"a {type(v).__name__}"
+
+
+#: pydantic error types -> what the key expects (the message adds what it got)
+_EXPECTED = {
+    "float_type": "expected a number (an integer or a float; booleans and strings are not numbers)",
+    "int_type": "expected an integer",
+    "bool_type": "expected true or false",
+    "string_type": "expected a string",
+    "list_type": "expected an array",
+    "dict_type": "expected a table",
+    "model_type": "expected a table",
+    "model_attributes_type": "expected a table",
+    "finite_number": "expected a finite number (nan and inf are refused)",
+}
+_MAX_MESSAGES = 20
+
+
 def _fmt_loc(loc) -> str:
-    return ".".join(str(x) for x in loc if not (isinstance(x, str) and x in ("box", "rigid")))
+    loc = list(loc)
+    # the discriminated union of components puts the tag after the component's name
+    if len(loc) >= 3 and loc[0] == "components" and loc[2] in ("box", "rigid"):
+        del loc[2]
+    return ".".join(_key(x) for x in loc)
+
+
+def _key(k) -> str:
+    """One part of a key path as written in TOML: bare if it can be, else quoted."""
+    k = str(k)
+    if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k):
+        return k
+    return json.dumps(k)
+
+
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def _one_line(s: str) -> str:
+    """A message line with the line breaks of user-given names and values escaped."""
+    return s.translate(_LINE_BREAKS)
+
+
+def _fmt_error(err: dict) -> str:
+    kind, msg = err["type"], err["msg"]
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "missing: this key is required"
+    if kind == "value_error":
+        return msg.removeprefix("Value error, ")
+    if kind == "union_tag_not_found":
+        return "missing: this key is required (\"box\" or \"rigid\")"
+    if kind == "union_tag_invalid":
+        return f"unknown shape {err.get('ctx', {}).get('tag')!r}; expected \"box\" or \"rigid\""
+    got = _describe(err.get("input"))
+    if kind in _EXPECTED:
+        return f"{_EXPECTED[kind]}, got {got}"
+    return f"{msg} (got {got})"
 
 
 def _list_index(lst: list, key: str, path: str) -> int:
@@ -347,76 +526,299 @@ def _list_index(lst: list, key: str, path: str) -> int:
     raise KeyError(f"{path}: no entry named {key!r} (names: {names})")
 
 
-def apply_override(raw: dict, assignment: str) -> None:
-    """Apply one ``KEY=VALUE`` override in place; VALUE is a TOML value."""
+def _short(text: str, n: int = 60) -> str:
+    return repr(text if len(text) <= n else text[: n - 3] + "...")
+
+
+def _split_assignment(assignment) -> tuple[list[str], Any]:
+    """``KEY=VALUE`` -> (key parts, parsed TOML value), or ScenarioError with the reason."""
+    if not isinstance(assignment, str):
+        raise ScenarioError(f"--set {_describe(assignment)}: expected a string KEY=VALUE")
     if "=" not in assignment:
-        raise ScenarioError(f"--set {assignment!r}: expected KEY=VALUE")
+        raise ScenarioError(f"--set {_short(assignment)}: expected KEY=VALUE (e.g. solver.step=0.01)")
     key, text = assignment.split("=", 1)
-    key = key.strip()
+    parts = [p.strip() for p in key.split(".")]
+    key = ".".join(parts)
+    if not all(parts):
+        raise ScenarioError(f"--set {_short(assignment)}: empty key or key part in {key!r}; KEY is a "
+                            f"dotted path such as solver.step or loads.0.profile.peak")
+    text = text.strip()
+    if not text:
+        raise ScenarioError(f"--set {key}: no value after '='; VALUE is a TOML value "
+                            f"(3, 2.5, true, \"text\", [1, 2, 3])")
     try:
-        value = tomllib.loads(f"v = {text.strip()}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"--set {key}: value {text!r} is not a TOML value ({e})") from None
-    parts = key.split(".")
+        raise ScenarioError(f"--set {key}: value {_short(text)} is not a TOML value ({e}); strings "
+                            f"need quotes: {key}=\"...\"") from None
+    except RecursionError:
+        raise ScenarioError(f"--set {key}: value nested too deeply for the TOML parser") from None
+    if set(doc) != {"v"}:
+        raise ScenarioError(f"--set {key}: value {_short(text)} is more than one TOML value")
+    return parts, doc["v"]
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply one ``KEY=VALUE`` override in place; VALUE is a TOML value. Entries of arrays
+    (``bodies``, ``hinges``, ``loads``, ``controllers``, ...) are addressed by index or by name;
+    missing tables on the way are created (the validation then names an unknown key)."""
+    try:
+        _set(raw, *_split_assignment(assignment))
+    except ScenarioError as e:
+        raise ScenarioError(_one_line(str(e))) from None
+
+
+def _set(raw: dict, parts: list[str], value) -> None:
+    key = ".".join(parts)
     node = raw
     try:
-        for depth, part in enumerate(parts[:-1]):
+        for depth, part in enumerate(parts):
             path = ".".join(parts[: depth + 1])
+            last = depth == len(parts) - 1
             if isinstance(node, list):
-                node = node[_list_index(node, part, path)]
+                i = _list_index(node, part, path)
+                if last:
+                    node[i] = value
+                else:
+                    node = node[i]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    node = node.setdefault(part, {})
             else:
-                if part not in node:
-                    node[part] = {}
-                node = node[part]
-        last = parts[-1]
-        if isinstance(node, list):
-            node[_list_index(node, last, key)] = value
-        else:
-            node[last] = value
+                inside = ".".join(parts[:depth])
+                raise ScenarioError(f"--set {key}: {inside} is {_describe(node)}, not a table or an "
+                                    f"array: no key {'.'.join(parts[depth:])!r} can be set inside it")
     except KeyError as e:
         raise ScenarioError(f"--set {key}: {e.args[0]}") from None
+
+
+def _read_toml(path: Path) -> dict:
+    """The file's TOML document, or a ScenarioError naming the file and what is wrong with it."""
+    try:
+        is_dir = path.is_dir()
+    except (OSError, ValueError):
+        is_dir = False
+    if is_dir:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+    except (OSError, ValueError) as e:       # permissions, a path with a NUL byte, ...
+        raise ScenarioError(f"{path}: cannot read the scenario file ({getattr(e, 'strerror', None) or e})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MiB; a scenario file is a few "
+                            f"kB of TOML (is this the right file?)")
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise ScenarioError(f"{path}: a binary file (NUL byte at offset {nul}), not a TOML scenario")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (invalid byte 0x{data[e.start]:02x} at offset "
+                            f"{e.start}); TOML files are UTF-8") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid TOML here: arrays or inline tables nested too deeply "
+                            f"for the TOML parser") from None
+    if not raw:
+        raise ScenarioError(f"{path}: the file is empty (no keys); a scenario needs at least name, "
+                            f"[components.NAME] and [[bodies]]")
+    return raw
+
+
+def _variant_overrides(raw: dict, variant: str, path: Path) -> list[str]:
+    vname = _one_line(_key(variant))
+    vs = raw.get("variants", {})
+    if not isinstance(vs, dict):
+        raise ScenarioError(f"{path}: variants: expected a table of named variants ([variants.NAME]), "
+                            f"got {_describe(vs)}")
+    if variant not in vs:
+        raise ScenarioError(f"{path}: variants.{vname}: no such variant (defined: {sorted(vs)})")
+    v = vs[variant]
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{path}: variants.{vname}: expected a table (description, overrides), "
+                            f"got {_describe(v)}")
+    ov = v.get("overrides", [])
+    if not isinstance(ov, list):
+        raise ScenarioError(f"{path}: variants.{vname}.overrides: expected an array of strings "
+                            f"\"KEY=VALUE\", got {_describe(ov)}")
+    for i, a in enumerate(ov):
+        if not isinstance(a, str):
+            raise ScenarioError(f"{path}: variants.{vname}.overrides.{i}: expected a string "
+                                f"\"KEY=VALUE\", got {_describe(a)}")
+    return ov
 
 
 def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
                   variant: str | None = None) -> Scenario:
     """Read, apply a shipped variant's overrides (``[variants.NAME]``), then ``overrides``, and
-    validate. Raises :class:`ScenarioError` naming file, key and reason."""
+    validate (:func:`parse_scenario` with ``clip_modes=False``: a file may not ask for more
+    fixed-interface modes than a component has). Raises :class:`ScenarioError` naming file, key
+    and reason; builds no mesh."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    raw = _read_toml(path)
     if variant is not None:
-        vs = raw.get("variants", {})
-        if variant not in vs:
-            raise ScenarioError(f"{path}: variants.{variant}: no such variant (defined: {sorted(vs)})")
-        overrides = list(vs[variant].get("overrides", [])) + list(overrides)
+        vname = _one_line(_key(variant))
+        for i, a in enumerate(_variant_overrides(raw, variant, path)):
+            try:
+                apply_override(raw, a)
+            except ScenarioError as e:
+                raise ScenarioError(f"{path}: variants.{vname}.overrides.{i}: {e}") from None
+    if isinstance(overrides, str):
+        overrides = [overrides]
     for a in overrides:
         try:
             apply_override(raw, a)
         except ScenarioError as e:
             raise ScenarioError(f"{path}: {e}") from None
-    return parse_scenario(raw, source=str(path))
+    return parse_scenario(raw, source=str(path), clip_modes=False)
 
 
-def parse_scenario(raw: dict, source: str = "<scenario>") -> Scenario:
+def parse_scenario(raw: dict, source: str = "<scenario>", *, clip_modes: bool = True) -> Scenario:
+    """Validate a parsed TOML document (see :func:`load_scenario`); builds no mesh.
+
+    clip_modes : True (the default for Python callers): ``fixed_interface_modes`` above a
+        component's interior degrees of freedom means all of them (the reduction keeps what
+        exists). False (files and ``--set``): refused, naming both numbers.
+    """
+    with np.errstate(all="ignore"):          # huge finite numbers overflow to inf: refused, not warned
+        return _parse(raw, source, clip_modes)
+
+
+def _parse(raw, source, clip_modes) -> Scenario:
     try:
         sc = Scenario.model_validate(raw)
     except ValidationError as e:
+        errs = e.errors()
         msgs = []
-        for err in e.errors():
+        for err in errs[:_MAX_MESSAGES]:
             loc = _fmt_loc(err["loc"])
-            msg = err["msg"]
-            if err["type"] == "extra_forbidden":
-                msg = "unknown key"
-            msgs.append(f"{source}: {loc}: {msg}")
+            if err["type"] in ("union_tag_not_found", "union_tag_invalid"):    # the components' shape
+                loc += ".shape"
+            msgs.append(f"{source}: {loc}: {_one_line(_fmt_error(err))}")
+        if len(errs) > _MAX_MESSAGES:
+            msgs.append(f"{source}: ... and {len(errs) - _MAX_MESSAGES} more problems")
         raise ScenarioError("\n".join(msgs)) from None
-    problems = check_references(sc)
+    problems = check_limits(sc, clip_modes=clip_modes) or check_references(sc)
     if problems:
-        raise ScenarioError("\n".join(f"{source}: {p}" for p in problems))
+        raise ScenarioError("\n".join(f"{source}: {_one_line(p)}" for p in problems))
     return sc
+
+
+# ---------------------------------------------------------------------------------------------
+# time grid, sizes and mode counts: what would not run as written, or not fit the machine
+# ---------------------------------------------------------------------------------------------
+
+def _bytes(n: float) -> str:
+    for unit, f in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
+        if n >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def _grid_axes(c: BoxComponent) -> list[np.ndarray]:
+    """Node coordinates per axis, exactly as ``sadacs.fe.box_mesh`` computes them."""
+    return [c.corner[a] + c.size[a] * np.linspace(0.0, 1.0, p) for a, p in enumerate(c.grid)]
+
+
+def _grid_distance(axes: list[np.ndarray], point) -> np.ndarray:
+    """|node - point| on the grid (px, py, pz), summed in the order ``np.linalg.norm`` sums."""
+    sx, sy, sz = ((ax - point[a]) ** 2 for a, ax in enumerate(axes))
+    return np.sqrt((sx[:, None, None] + sy[None, :, None]) + sz[None, None, :])
+
+
+def interface_node_count(c: BoxComponent) -> int:
+    """Nodes of the box mesh on some interface patch (the union), from the node grid alone:
+    the same node sets as ``sadacs.components.box_component`` (faces within 1e-9 m of the
+    plane, points with a radius, a point's nearest node with the elements around it)."""
+    grid = c.grid
+    order = 2 if c.element == "hex27" else 1
+    axes = _grid_axes(c)
+    on = np.zeros(grid, dtype=bool)                 # [ix, iy, iz]
+    for p in c.interfaces.values():
+        if p.face is not None:
+            a = "xyz".index(p.face[0])
+            ax = axes[a]
+            plane = ax.max() if p.face[1] == "+" else ax.min()
+            idx: list = [slice(None)] * 3
+            idx[a] = np.abs(ax - plane) <= 1e-9
+            on[tuple(idx)] = True
+            continue
+        d = _grid_distance(axes, p.point)
+        if p.radius is not None:
+            on |= d <= p.radius
+            continue
+        k = int(np.argmin(d.ravel(order="F")))      # node id ix + px (iy + py iz): x fastest
+        i = np.unravel_index(k, grid, order="F")
+        box = []
+        for a in range(3):                          # the elements holding node i: per axis, cells e
+            n_div = int(c.divisions[a])             # with order e <= i <= order e + order
+            e_lo = max(0, -(-(int(i[a]) - order) // order))
+            e_hi = min(n_div - 1, int(i[a]) // order)
+            box.append(slice(order * e_lo, order * e_hi + order + 1))
+        on[tuple(box)] = True
+    return int(on.sum())
+
+
+def check_limits(sc: Scenario, clip_modes: bool = True) -> list[str]:
+    """The time grid, the sizes and the mode counts; returns messages ``key.path: reason``."""
+    out: list[str] = []
+    D, h = sc.solver.duration, sc.solver.step
+    ratio = D / h
+    if h > D * (1 + _STEP_SLACK):
+        out.append(f"solver.step: {h:g} s is longer than solver.duration = {D:g} s; the step is the "
+                   f"output and control sample period, at most the duration")
+    elif ratio + 1 > MAX_SAMPLES:
+        cols = 1 + sum(len(channel_columns(ch)) for ch in sc.outputs.channels)
+        out.append(f"solver.step: duration {D:g} s / step {h:g} s = {ratio + 1:.3g} output samples, above "
+                   f"the limit of {MAX_SAMPLES:.3g}: the output table alone would take "
+                   f"{_bytes((ratio + 1) * cols * 8)} ({cols} columns) and the run at least "
+                   f"{ratio:.3g} integration steps; use a longer step or a shorter duration")
+    else:
+        n = round(ratio)
+        if abs(n * h - D) > DURATION_REL_TOL * D:
+            out.append(f"solver.duration: {D:g} s is not a whole number of solver.step = {h:g} s "
+                       f"({ratio:.4g} steps): the samples k * step would end at t = {n * h:g} s; "
+                       f"make the duration a multiple of the step")
+    r = sc.reference
+    if r.step != "auto":
+        if r.step > h * (1 + _STEP_SLACK):
+            out.append(f"reference.step: {r.step:g} s is longer than solver.step = {h:g} s; the reference "
+                       f"integrates at most one sample interval per step, so it would silently run at "
+                       f"{h:g} s: give a reference.step <= solver.step")
+        if r.min_step > r.step * (1 + _STEP_SLACK):
+            out.append(f"reference.min_step: {r.min_step:g} s is larger than reference.step = {r.step:g} s; "
+                       f"step refinement starts at reference.step and halves it down to min_step")
+    for cname, c in sc.components.items():
+        if not isinstance(c, BoxComponent):
+            continue
+        n = c.n_nodes
+        if n > MAX_NODES:
+            k = 27 if c.element == "hex27" else 8
+            ne = math.prod(int(d) for d in c.divisions)
+            out.append(f"components.{cname}.divisions: {list(c.divisions)} {c.element} elements give "
+                       f"{n:,} nodes ({3 * n:,} degrees of freedom), above the limit of {MAX_NODES:,} "
+                       f"nodes per component (about what a sparse factorisation of K fits in this "
+                       f"machine's 24 GiB: ~20 GB at the limit); the mesh arrays alone would take "
+                       f"{_bytes(n * 24 + ne * k * 8)}. Use fewer divisions")
+            continue
+        if not clip_modes:
+            interior = n - interface_node_count(c)
+            if c.fixed_interface_modes > 3 * interior:
+                out.append(f"components.{cname}.fixed_interface_modes: {c.fixed_interface_modes} asked, but "
+                           f"component {cname!r} has only {3 * interior} interior degrees of freedom "
+                           f"({interior} of its {n} nodes on no interface, x 3), so at most "
+                           f"{3 * interior} fixed-interface modes exist")
+    return out
 
 
 def _unique(names, where):

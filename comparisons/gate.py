@@ -12,8 +12,9 @@ flexible-part metrics normalised by the flexible excursion) and checks
    whose flexible part (or total motion, for total metrics) is below the noise floor fails too:
    it cannot measure anything;
 3. that the truth can measure the limit: its own error on each gated column, estimated from the
-   same reference at half the step (``4/3 |y(h) - y(h/2)|``, second order), is at most a third
-   of the limit;
+   same reference at half the step (``2 |y(h) - y(h/2)|``: valid for any order >= 1; the
+   sampled-control scenes converge at first order, the reference's held torques lagging by O(h)),
+   is at most a third of the limit;
 4. each gated metric against the committed baseline (``reports/gate_baseline.json``): an error
    may not grow beyond ``baseline * (1 + allowance_rel) + allowance_abs``;
 4b. the fast solver's output itself against the committed baseline output
@@ -113,7 +114,7 @@ def evaluate(name: str, spec: dict, defaults: dict, overrides=(), reference_fn=N
     rows = compare_tables(fast_df, truth, ew, columns=cols, rigid_df=rigid_df, size=size)
     d = {r["column"]: r for r in compare_tables(truth, half, ew, columns=cols, rigid_df=rigid_df, size=size)}
     keys = [k for k in rows[0] if k not in ("column", "quantity")] if rows else []
-    ref_error = {c: {m: 4.0 / 3.0 * d[c][m] for m in ("flex_nrms", "flex_peak", "flex_early", "nrms", "peak",
+    ref_error = {c: {m: 2.0 * d[c][m] for m in ("flex_nrms", "flex_peak", "flex_early", "nrms", "peak",
                                                        "early", "first_half")} for c in d}
     if outputs_dir is not None and (Path(outputs_dir) / f"{name}.npz").exists():
         with np.load(Path(outputs_dir) / f"{name}.npz", allow_pickle=False) as z:

@@ -73,7 +73,7 @@ def test_a_channel_below_the_noise_floor_cannot_be_gated(baseline, tmp_path):
 
 def test_a_truth_too_coarse_for_the_limit_fails(tmp_path):
     th = tmp_path / "th.toml"
-    # hub-plate's reference at its ci step 1e-3 has an estimated error of ~0.018 on the flexible
+    # hub-plate's reference at its ci step 1e-3 has an estimated error of ~0.027 on the flexible
     # hinge angle: it cannot measure a limit of 0.03 (needs <= 0.01)
     th.write_text('version = 2\n[defaults]\nvariant = "ci"\n[scenarios.hub-plate]\n'
                   'checks = [{ columns = "hinge.shoulder.angle2", metric = "flex_nrms", max = 0.03 }]\n')

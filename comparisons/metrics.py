@@ -152,13 +152,10 @@ def _group_scales(cols: list[str], X: np.ndarray) -> dict[str, float]:
 
 
 def component_size(comp) -> float:
-    """Characteristic length of a reduced component (m): twice the largest distance of an
-    interface or sensor point from its centre of mass, at least its radius of gyration."""
-    pts = [np.asarray(p, float).reshape(-1, 3) for p in (comp.interface_points, comp.sensor_points)]
-    P = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 3))])
-    d = float(np.max(np.linalg.norm(P - np.asarray(comp.com, float), axis=1)))
-    rg = float(np.sqrt(np.trace(np.asarray(comp.inertia, float)) / max(float(comp.mass), 1e-300)))
-    return max(2.0 * d, rg)
+    """Characteristic length of a reduced component (m): ``ReducedComponent.size`` (twice the
+    largest distance of an interface or sensor point from its centre of mass, at least its radius
+    of gyration)."""
+    return float(comp.size)
 
 
 def scene_size(system) -> float:

@@ -116,16 +116,33 @@ def output_path(args) -> Path:
     return checked_output(args.output, (".csv", ".parquet"), args.file, getattr(args, "force", False))
 
 
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    tmp.replace(path)
+
+
 def cmd_simulate(args) -> int:
     from .scenario import load_scenario
-    from .simulate import simulate
+    from .simulate import SimulationFailed, simulate
 
     out = output_path(args)
     log = checked_output(args.log, (".json",), args.file, args.force, "--log") if args.log else None
     if log is not None and log.resolve() == out.resolve():
         raise ValueError(f"--log {log}: is the output table")
     sc = load_scenario(args.file, args.overrides, args.variant)
-    res = simulate(sc, cache_arg(args), progress=None if not args.quiet else False)
+    try:
+        res = simulate(sc, cache_arg(args), progress=None if not args.quiet else False)
+    except SimulationFailed as e:
+        # keep what was computed: the table and the log up to the failure, marked incomplete
+        part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
+        e.partial.write(part)
+        log = log or out.with_name(f"{out.stem}.incomplete.json")
+        _write_json(log, {"complete": False, "failure": {"time": e.time, "where": e.where, "cause": e.cause},
+                          "counters": e.partial.counters, "updates": e.partial.updates})
+        print(f"error: {e}", file=sys.stderr)
+        print(f"{sc.name}: INCOMPLETE run: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
+        return 3
     res.write(out)
     c = res.counters
     if not args.quiet:
@@ -133,9 +150,7 @@ def cmd_simulate(args) -> int:
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
               f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
     if log is not None:
-        tmp = log.with_name(log.name + ".part")
-        tmp.write_text(json.dumps({"counters": c, "updates": res.updates}, indent=1, default=float))
-        tmp.replace(log)
+        _write_json(log, {"complete": True, "counters": c, "updates": res.updates})
     return 0
 
 
@@ -237,6 +252,12 @@ def run(ap, argv=None) -> int:
     except ValueError as e:  # geometric refusals (gimbal lock, patches...) found while building
         print(f"error: {args.file}: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # a run that left its physics (sadacs.simulate.SimulationFailed, ...)
+        from .simulate import SimulationFailed
+        if not isinstance(e, SimulationFailed) and type(e).__name__ != "ReferenceFailed":
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 3
 
 
 def main(argv: list[str] | None = None) -> int:

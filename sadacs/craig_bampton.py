@@ -88,6 +88,17 @@ class ReducedComponent:
         return self.sensor_names.index(name)
 
     @property
+    def size(self) -> float:
+        """Characteristic length (m): twice the largest distance of an interface or sensor point
+        from the centre of mass, at least the radius of gyration (the scale against which a
+        deflection is small or not)."""
+        pts = [np.asarray(p, float).reshape(-1, 3) for p in (self.interface_points, self.sensor_points)]
+        P = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 3))])
+        d = float(np.max(np.linalg.norm(P - np.asarray(self.com, float), axis=1)))
+        rg = float(np.sqrt(np.trace(np.asarray(self.inertia, float)) / max(float(self.mass), 1e-300)))
+        return max(2.0 * d, rg)
+
+    @property
     def fixed_interface_hz(self) -> np.ndarray:
         return self.omega_fixed / (2 * np.pi)
 

@@ -127,6 +127,26 @@ def write_table(df, path) -> None:
     tmp.replace(path)
 
 
+class SimulationFailed(RuntimeError):
+    """A run that left its physics: non-finite state, a gimbal approaching lock, an elastic
+    deflection beyond what the linear flexible model can mean. ``time`` (s) and ``where`` (the
+    hinge, body or channel) locate it, ``cause`` says why and which setting addresses it;
+    ``partial`` is the output table up to that sample (a :class:`SimulationResult`)."""
+
+    def __init__(self, message: str, time: float, where: str, cause: str, partial: SimulationResult):
+        super().__init__(message)
+        self.time, self.where, self.cause, self.partial = time, where, cause, partial
+
+
+#: a gimbal whose first and third free axes are this close to parallel (|cos| or |sin| of the
+#: middle angle) stops the run: the Euler rates blow up as 1 / that measure
+LOCK_MEASURE = 0.05
+#: a sensor's elastic displacement beyond this fraction of its component's size stops the run
+DEFLECTION_LIMIT = 0.1
+#: explicit RK4 is stable for omega h < 2.78 (on the imaginary axis)
+RK4_LIMIT = 2.78
+
+
 # ---------------------------------------------------------------------------------------------
 # the simulator
 # ---------------------------------------------------------------------------------------------
@@ -415,6 +435,14 @@ class Simulator:
                 return rb.step_rk4(self.packed, q, v, hs, taus, fext)
             return rb.step_rk4(self.packed, q, v, hs, taus)
 
+        watch = self._monitor_plan()
+
+        def failed(k_good, t, where, cause):
+            part = SimulationResult(times[:k_good + 1], list(self.columns), out[:k_good + 1].copy(),
+                                    dict(self.counters), list(updates))
+            return SimulationFailed(f"{sc.name}: the run stopped at t = {t:.6g} s ({where}): {cause}",
+                                    float(t), where, cause, part)
+
         for k in range(N + 1):
             if k < N and (U3 is None or k >= k0 + len(U3)):
                 k0 = k
@@ -423,6 +451,9 @@ class Simulator:
                 y = fb.Cm @ eta + fb.D @ u_prev
                 yd = fb.Cm @ etad
             self._record(out[k], q, v, y, yd)
+            bad = self._monitor(watch, q, y)
+            if bad is not None:
+                raise failed(k, times[k], *bad)
             if k == N:
                 break
             u_ctrl = self._control(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
@@ -472,11 +503,7 @@ class Simulator:
                         u_prev = u_b
             self.counters["steps"] += 1
             if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
-                raise RuntimeError(
-                    f"{sc.name}: the simulation diverged at t = {times[k + 1]:.6g} s. With feedback "
-                    f"control, retained modes near or above the control Nyquist frequency "
-                    f"({0.5 / h:.4g} Hz at solver.step = {h}) can destabilise the sampled loop: "
-                    f"lower solver.cutoff_hz or solver.step")
+                raise failed(k, times[k + 1], "state", "non-finite state (the run diverged). " + self._divergence_hint())
             if bar is not None:
                 bar.update(1)
             # mode update
@@ -504,6 +531,73 @@ class Simulator:
         self.counters["loop_s"] = time.perf_counter() - t_start
         self.final_state = {"q": q, "v": v, "eta": eta, "etad": etad, "fb": fb}
         return SimulationResult(times, list(self.columns), out, dict(self.counters), updates)
+
+    # -- run-time monitor: stop where the physics is left -------------------------------------------
+    def _monitor_plan(self):
+        """What the per-sample monitor watches: (a) hinges whose first and third Euler axes are
+        both free (only they can lock: the free columns of Pi become parallel when the middle
+        angle reaches 0/180 deg for proper Euler sequences, +-90 deg for Tait-Bryan ones), with
+        the index of the middle angle in q[7:] (or its locked value); (b) requested elastic
+        displacement rows with their component's size."""
+        s = self.system
+        locks = []
+        for hd in s.hinges:
+            if hd.free[0] and hd.free[2]:
+                axes = hd.sequence
+                proper = axes[0] == axes[2]
+                mid = int(hd.free_index[1]) if hd.free[1] else None
+                locks.append((hd.name, hd.sequence, proper, mid, float(hd.angles[1])))
+        disp = []
+        for (bname, sname), r0 in self.disp_rows.items():
+            c = s.comps[s.body_index(bname)]
+            if not c.rigid:
+                disp.append((f"sensor.{bname}.{sname}.disp", r0, DEFLECTION_LIMIT * c.size, c.name, c.size))
+        return locks, disp
+
+    def _monitor(self, watch, q, y):
+        """(where, cause) if the state at this sample left the physics, else None."""
+        locks, disp = watch
+        for name, seq, proper, mid, fixed in locks:
+            th2 = q[7 + mid] if mid is not None else fixed
+            m = abs(np.sin(th2)) if proper else abs(np.cos(th2))
+            if m < LOCK_MEASURE:
+                bad = "0 or 180 deg" if proper else "+-90 deg"
+                return (f"hinge {name!r}", f"gimbal lock approached: middle angle {np.degrees(th2):.2f} deg of "
+                        f"sequence {seq} ({bad} is singular; measure {m:.3g} < {LOCK_MEASURE:g}), where the Euler "
+                        f"rates of the free first and third axes grow without bound. Rotate the hinge's "
+                        f"p_triad/q_triad so the motion stays away from the singular middle angle, choose "
+                        f"another sequence, or lock an axis")
+        for ch, r0, lim, cname, size in disp:
+            d = float(np.sqrt(y[r0] ** 2 + y[r0 + 1] ** 2 + y[r0 + 2] ** 2))
+            if not d <= lim:
+                return (ch, f"elastic deflection {d:.3g} m, above {DEFLECTION_LIMIT:g} x the {size:.3g} m size of "
+                        f"component {cname!r}: beyond what the linear flexible model can mean. "
+                        + self._divergence_hint())
+        return None
+
+    def _divergence_hint(self) -> str:
+        """The most likely cause of a divergence in this scene, with the setting that addresses it."""
+        h, nsub = self.opts.step, self.opts.rigid_substeps
+        hints = []
+        if np.any(self.k_axis > 0):
+            M = rb.mass_matrix(self.packed, self.q0)
+            for i, (hh, a) in enumerate(self.system.free_axes):
+                if self.k_axis[i] > 0:
+                    w = float(np.sqrt(self.k_axis[i] / max(M[6 + i, 6 + i], 1e-300)))
+                    if w * h / nsub > 0.5 * RK4_LIMIT:
+                        need = int(np.ceil(w * h / (0.5 * RK4_LIMIT)))
+                        hints.append(f"hinge {self.system.hinges[hh].name!r} axis {a + 1}: its spring "
+                                     f"({self.k_axis[i]:.3g} N m/rad, about {w:.3g} rad/s on the rigid tree) is "
+                                     f"beyond the rigid step's stability (omega h = {w * h / nsub:.3g}, RK4 "
+                                     f"limit {RK4_LIMIT}): set solver.rigid_substeps >= {need} or lower solver.step")
+        if self.has_sampled_control:
+            hints.append(f"with feedback control, retained modes near or above the control Nyquist frequency "
+                         f"({0.5 / h:.4g} Hz at solver.step = {h}) can destabilise the sampled loop: lower "
+                         f"solver.cutoff_hz or solver.step")
+        if not hints:
+            hints.append("check the loads (units, peaks) and very light or very stiff components; a smaller "
+                         "solver.step or more solver.rigid_substeps shows whether it is numerical")
+        return "; ".join(hints)
 
     # -- controllers and passive hinge torques (held over a step) ----------------------------------
     def _control(self, j, cmds, q, v, y, yd) -> np.ndarray:

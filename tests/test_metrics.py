@@ -118,6 +118,7 @@ class _Comp:
         self.com = np.array([1.0, 0, 0])
         self.inertia = np.diag([0.1, 7.0, 7.0])
         self.mass = 20.0
+        self.size = 2.0           # as ReducedComponent.size: twice the tip's distance from the com
 
 
 class _System:

@@ -1,0 +1,69 @@
+"""Runs that leave their physics stop loudly (exit code 3), name the time, the place and the most
+likely cause with the setting that addresses it, and keep the table and log up to that point,
+marked incomplete."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparisons.cli import main
+from sadacs.scenario import load_scenario
+from sadacs.simulate import SimulationFailed, Simulator
+
+HUB = "comparisons/scenarios/hub-plate.toml"
+CLS = "comparisons/scenarios/closed-loop-slew.toml"
+
+
+def run_cli(tmp_path, scenario, *sets):
+    out = tmp_path / "run.csv"
+    args = ["simulate", scenario, "--variant", "ci", "-q", "-o", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    return main(args), out
+
+
+def test_gimbal_lock_stops_the_run_and_keeps_the_partial_table(tmp_path, capsys):
+    # three free axes of a 123 gimbal, torqued past 90 deg about the middle axis
+    rc, out = run_cli(tmp_path, HUB, "hinges.shoulder.free=[true,true,true]", "loads.0.profile.peak=100")
+    assert rc == 3
+    err = capsys.readouterr().err
+    assert "hinge 'shoulder'" in err and "gimbal lock approached" in err and "sequence 123" in err
+    assert "Traceback" not in err and not out.exists()
+    part = pd.read_csv(tmp_path / "run.incomplete.csv")
+    log = json.loads((tmp_path / "run.incomplete.json").read_text())
+    assert log["complete"] is False and log["failure"]["where"] == "hinge 'shoulder'"
+    t_fail = log["failure"]["time"]
+    assert part["t"].iloc[-1] == pytest.approx(t_fail) and 0.5 < t_fail < 1.5
+    # the middle angle is within 3 deg of 90 where it stopped, and the table shows the approach
+    th2 = part["hinge.shoulder.rigid2"].to_numpy()
+    assert abs(abs(th2[-1]) - np.pi / 2) < np.radians(3.0) and np.all(np.diff(th2[-10:]) > 0)
+
+
+def test_a_spring_beyond_the_rigid_step_names_rigid_substeps(tmp_path, capsys):
+    rc, _ = run_cli(tmp_path, HUB, "hinges.shoulder.stiffness=[0,1e9,0]", "solver.duration=0.5")
+    assert rc == 3
+    err = capsys.readouterr().err
+    assert "hinge 'shoulder' axis 2" in err and "solver.rigid_substeps >=" in err
+    assert "Nyquist" not in err          # open loop: the sampled-control explanation does not apply
+    # the setting it names is the one that works
+    sc = load_scenario(HUB, ["hinges.shoulder.stiffness=[0,1e9,0]", "solver.duration=0.5",
+                             "solver.rigid_substeps=200"], "ci")
+    res = Simulator(sc).run(progress=False)
+    assert np.all(np.isfinite(res.data)) and np.abs(res.column("hinge.shoulder.angle2")).max() < 1e-6
+
+
+def test_truncation_hides_nothing_when_every_mode_runs_unstable(tmp_path):
+    # closed-loop-slew controlled at 100 Hz with every mode retained: the sampled loop is unstable
+    sc = load_scenario(CLS, ["solver.step=0.01", "solver.cutoff_hz=1e9"], "ci")
+    with pytest.raises(SimulationFailed) as e:
+        Simulator(sc).run(progress=False)
+    f = e.value
+    assert f.where == "sensor.array.tip.disp" and "Nyquist" in f.cause and "solver.cutoff_hz" in f.cause
+    assert 0.5 < f.time < 5.0 and len(f.partial.t) == int(round(f.time / 0.01)) + 1
+    # at the shipped 20 Hz cutoff the same loop runs to the end (issue 13 asks the monitor to say
+    # that truncation hides the instability; not done yet)
+    ok = Simulator(load_scenario(CLS, ["solver.step=0.01"], "ci")).run(progress=False)
+    assert ok.t[-1] == pytest.approx(sc.solver.duration)

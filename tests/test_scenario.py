@@ -187,12 +187,7 @@ def refuse_set(overrides, *needles, path=HUB_PLATE, variant=None):
 def _variants():
     for p in sorted(LIB.glob("*.toml")):
         for v in tomllib.loads(p.read_text()).get("variants", {}):
-            marks = ()
-            if (p.stem, v) == ("closed-loop-slew", "ci"):
-                marks = pytest.mark.xfail(reason="closed-loop-slew.toml's ci variant sets reference.step=4e-3 > "
-                                                 "solver.step 2e-3 (the reference ran at 2e-3 anyway): change it "
-                                                 "to 2e-3", raises=ScenarioError)
-            yield pytest.param(p, v, id=f"{p.stem}-{v}", marks=marks)
+            yield pytest.param(p, v, id=f"{p.stem}-{v}")
 
 
 @pytest.mark.parametrize("path, variant", list(_variants()))

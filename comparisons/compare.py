@@ -139,11 +139,6 @@ def early_window(sc: Scenario) -> float:
     return float(min(min(ends) if ends else 0.2 * T, 0.2 * T))
 
 
-def accuracy(rows: list[dict]) -> float:
-    """One number per run: its headline error (comparisons.metrics.headline)."""
-    return headline(rows)[0]
-
-
 def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None):
     from reference.exudyn_run import run_reference
 

@@ -23,7 +23,7 @@ pytest.importorskip("exudyn")
 from reference import exudyn_run as er  # noqa: E402
 from reference.pinocchio_run import run_rigid  # noqa: E402
 from sadacs.scenario import channel_columns, load_scenario  # noqa: E402
-from sadacs.simulate import Simulator, simulate  # noqa: E402
+from sadacs.simulate import SimulationFailed, Simulator, simulate  # noqa: E402
 
 LIB = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 SCENARIOS = sorted(p.stem for p in LIB.glob("*.toml"))
@@ -272,8 +272,10 @@ def test_closed_loop_slew_needs_its_500_hz_control_rate():
     0.01 s (Nyquist 50 Hz, below the coupled modes at 59.8, 71, 82, 83 Hz...) the sampled loop
     is unstable once every structural mode is in it: in the reference the bus rate, 1e-4 rad/s
     in sadacs (20 Hz cutoff, higher modes quasi-static), runs away to ~1 rad/s by 2.5 s (at
-    h = 1e-3 and 2.5e-3; Newton gives up near 3 s at 2.5e-3), and sadacs itself diverges at
-    1.99 s when all its system modes are retained. At the shipped 500 Hz the reference follows
+    h = 1e-3 and 2.5e-3; Newton gives up near 3 s at 2.5e-3), and sadacs itself runs away when all
+    its system modes are retained: its monitor stops it at 1.77 s, the array tip deflected 0.38 m
+    (above a tenth of the 3.1 m array), naming the Nyquist frequency (it used to go on to non-finite
+    values at 1.99 s). At the shipped 500 Hz the reference follows
     the fast solver over 4 s: drive angle within 1e-3 of its excursion (measured 9e-6), bus
     rate within 1 % of its peak (measured 0.09 % of 1.05e-4 rad/s)."""
     sc = scen("closed-loop-slew", "solver.duration=2.5", "solver.step=0.01")
@@ -290,8 +292,9 @@ def test_closed_loop_slew_needs_its_500_hz_control_rate():
     fast = simulate(sc, progress=False)
     w_fast = np.abs(fast.data[:, [fast.columns.index(f"body.bus.rate.{x}") for x in "xyz"]]).max()
     assert max(rates) > 1000 * w_fast, (max(rates), w_fast)
-    with pytest.raises(RuntimeError, match="diverged"):
+    with pytest.raises(SimulationFailed, match="Nyquist") as e:
         simulate(with_cutoff(sc, 1e4), progress=False)
+    assert e.value.where == "sensor.array.tip.disp" and 1.0 < e.value.time < 2.0
 
     sc5 = scen("closed-loop-slew", "solver.duration=4.0")
     assert sc5.solver.step == 0.002

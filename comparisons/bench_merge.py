@@ -82,7 +82,7 @@ def main(argv=None):
             k["i"] += 1
             ang = s.initial_angles().copy()
             ang[0, 2] += 0.1 * k["i"]           # new angles of one hinge: no cache hit
-            return sim._flexible_at(ang)
+            return sim.flexible_at(ang)
         t_upd, fb = median_time(update, args.repeats)
         rows.append({"bodies": n, "merged_coordinates": merged.nx, "rigid_modes": modes.n_rigid,
                      "retained": fb.r, "merge_ms": 1e3 * t_merge, "eigen_ms": 1e3 * t_eig,

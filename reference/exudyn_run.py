@@ -4,7 +4,7 @@ The scene is :func:`reference.exudyn_model.build_exudyn` (FFRF bodies carrying E
 of the same components, rigid bodies, hinges as revolute joints, ring bodies for 2-3 free axes).
 This module adds the loads, the controllers, the time integration and the output channels, with
 the same definitions as the fast solver (``sadacs.simulate.Simulator``: input layout, open-loop
-inputs ``u_open``, command tables ``_tabulate``, controller law ``control_law``).
+inputs ``u_open``, command tables ``tabulate``, controller law ``control_law``).
 
 Inputs u (``Simulator._layout_inputs``): [gimbal torques on the free axes | root wrench (6) |
 one 6-wrench per (body, sensor) pair], realised as
@@ -89,7 +89,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from sadacs.craig_bampton import CACHE_VERSION as CB_VERSION
-from sadacs.craig_bampton import _fit_operator
+from sadacs.craig_bampton import fit_operator
 from sadacs.loads import profile_value
 from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
 from sadacs.scenario import Scenario
@@ -388,7 +388,7 @@ def _build(sim: Simulator, opts: ReferenceSettings, modes_cache: dict) -> _Run:
         ids = next(x.nodes for x in fc.sensors if x.name == p[2])
         comp = s.comps[b]
         ps = comp.sensor_points[comp.sensor_index(p[2])]
-        F = _fit_operator(fc.nodes[ids] - bh.origin, ps - bh.origin)
+        F = fit_operator(fc.nodes[ids] - bh.origin, ps - bh.origin)
         rows = (3 * np.asarray(ids)[:, None] + np.arange(3)[None, :]).ravel()
         sensor_ops[(b, p[2])] = F @ bh.modes.mode_basis[rows]
     mbs.Assemble()
@@ -671,7 +671,7 @@ def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SET
         if has_ctrl and k < N:
             if ctl["cmds"] is None or k >= ctl["k1"]:
                 ctl["k0"], ctl["k1"] = k, min(N, k + 2048)
-                _, ctl["cmds"] = sim._tabulate(ctl["k0"], ctl["k1"], times, 1)
+                _, ctl["cmds"] = sim.tabulate(ctl["k0"], ctl["k1"], times, 1)
             R_root = w_root = None
             if sim.attitude_ctrl:
                 _, R_root, w_root, _ = probe.body(root)

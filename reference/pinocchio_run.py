@@ -63,13 +63,13 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
     for k in range(N + 1):
         if k < N and (U3 is None or k >= k0 + len(U3)):
             k0 = k
-            U3, cmds = sim._tabulate(k, min(N, k + 2048), times, 1)
+            U3, cmds = sim.tabulate(k, min(N, k + 2048), times, 1)
         q = q_from_pin(maps, qp)
         v = v_from_pin(maps, vp)
         _record_pin(sim, model, data, maps, out[k], qp, q, v)
         if k == N:
             break
-        u_ctrl = sim._control(k - k0, cmds, q, v, zeros_y, zeros_y) if has_ctrl else np.zeros(sim.n_in)
+        u_ctrl = sim.control_from_state(k - k0, cmds, q, v, zeros_y, zeros_y) if has_ctrl else np.zeros(sim.n_in)
         edges = [times[k]] + seg_ends[k] + [times[k + 1]]
         sub = [(a + j * (b - a) / substeps, (b - a) / substeps) for a, b in zip(edges[:-1], edges[1:])
                for j in range(substeps)]

@@ -103,7 +103,7 @@ class ReducedComponent:
         return self.omega_fixed / (2 * np.pi)
 
 
-def _fit_operator(points: np.ndarray, at: np.ndarray) -> np.ndarray:
+def fit_operator(points: np.ndarray, at: np.ndarray) -> np.ndarray:
     """(6, 3k) least-squares rigid fit of nodal displacements of ``points`` (k, 3):
     returns [u at ``at``, theta] minimising sum |u_i - (u_c + theta x r_i)|^2."""
     k = points.shape[0]
@@ -233,7 +233,7 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     smaps = np.zeros((len(comp.sensors), 6, n))
     for s, sen in enumerate(comp.sensors):
         dofs = (3 * sen.nodes[:, None] + np.arange(3)).ravel()
-        smaps[s] = _fit_operator(comp.nodes[sen.nodes], sen.point) @ shapes_at(dofs)
+        smaps[s] = fit_operator(comp.nodes[sen.nodes], sen.point) @ shapes_at(dofs)
 
     G = rigid_modes(comp.nodes)
     mass, com, inertia = mass_properties_from_rigid_mass(G.T @ (M @ G))

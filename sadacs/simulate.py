@@ -187,7 +187,7 @@ class Simulator:
         self.mode_cache: dict = {}
         self.fb: FlexibleModel | None = None
         if self.flexible:
-            self.fb = self._flexible_at(s.initial_angles())
+            self.fb = self.flexible_at(s.initial_angles())
         self.counters["setup_s"] = time.perf_counter() - t0
 
     # -- inputs: u = [gimbal torques (n_free), root wrench (6), wrench per (body, sensor) (6 each)]
@@ -273,7 +273,7 @@ class Simulator:
             C[self.root_rows:self.root_rows + 6] = (merged.L[root].T @ self._origin_map(root).T).T
         return C
 
-    def _flexible_at(self, angles) -> FlexibleModel:
+    def flexible_at(self, angles) -> FlexibleModel:
         """FB at a configuration: merge + eigensolution + residual, cached by rounded angles."""
         thr = np.radians(self.opts.update_threshold_deg)
         if not np.all(np.isfinite(angles)):
@@ -383,7 +383,7 @@ class Simulator:
                 ends[k].append(float(b))
         return ends
 
-    def _tabulate(self, k0, k1, times, nsub):
+    def tabulate(self, k0, k1, times, nsub):
         """Open-loop inputs at the RK stage times of steps k0..k1-1 without inner breakpoints
         (N, nsub, 3, n_in), and the controllers' commands at the sample times."""
         h = self.opts.step
@@ -446,7 +446,7 @@ class Simulator:
         for k in range(N + 1):
             if k < N and (U3 is None or k >= k0 + len(U3)):
                 k0 = k
-                U3, cmds = self._tabulate(k, min(N, k + self.CHUNK), times, nsub)
+                U3, cmds = self.tabulate(k, min(N, k + self.CHUNK), times, nsub)
             if fb is not None:
                 y = fb.Cm @ eta + fb.D @ u_prev
                 yd = fb.Cm @ etad
@@ -456,7 +456,7 @@ class Simulator:
                 raise failed(k, times[k], *bad)
             if k == N:
                 break
-            u_ctrl = self._control(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
+            u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
             u_rb = u_ctrl
             if passive:
                 # flexible part of the spring/damper torques, held, to the RB
@@ -514,7 +514,7 @@ class Simulator:
                     angles = s.initial_angles().copy()
                     for i, (hh, a) in enumerate(s.free_axes):
                         angles[hh, a] = free_now[i]
-                    new = self._flexible_at(angles)
+                    new = self.flexible_at(angles)
                     self.counters["mode_updates"] += 1
                     eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad)
                     i_max = int(np.argmax(dev))
@@ -600,7 +600,7 @@ class Simulator:
         return "; ".join(hints)
 
     # -- controllers and passive hinge torques (held over a step) ----------------------------------
-    def _control(self, j, cmds, q, v, y, yd) -> np.ndarray:
+    def control_from_state(self, j, cmds, q, v, y, yd) -> np.ndarray:
         """Controller torques at the j-th sample of the current table (``cmds``), from the total
         motion: rigid state (q, v) plus the FB outputs (y, yd)."""
         theta = q[7:] + y[:self.n_free]

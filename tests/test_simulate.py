@@ -142,7 +142,7 @@ def test_mode_update_where_nothing_moved_changes_nothing():
     rng = np.random.default_rng(1)
     eta, v = rng.normal(size=fb.r), rng.normal(size=fb.r)
     sim.mode_cache.clear()
-    again = sim._flexible_at(sim.system.initial_angles())
+    again = sim.flexible_at(sim.system.initial_angles())
     assert again is not fb
     e2, v2, info = map_state(fb, again, sim.system.comps, eta, v)
     np.testing.assert_allclose(e2, eta, rtol=0, atol=1e-12)

@@ -95,9 +95,10 @@ def run_fast(sc: Scenario, label="sadacs", repeats: int = 3, cache_dir=None, col
 
 
 def rigid_response(sc: Scenario, cache_dir=None):
-    """The scene's rigid-only response (the rigid tree alone, same loads and controllers), as a
-    table: the baseline of the flexible-part metrics."""
-    return Simulator(sc, cache_dir, flexible=False).run(progress=False).to_frame()
+    """(table, system): the scene's rigid-only response (the rigid tree alone, same loads and
+    controllers), the baseline of the flexible-part metrics, and the system it was built from."""
+    sim = Simulator(sc, cache_dir, flexible=False)
+    return sim.run(progress=False).to_frame(), sim.system
 
 
 def _retained(sc: Scenario, cache_dir=None) -> tuple[int, int]:
@@ -230,14 +231,13 @@ def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: in
 
 def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -> dict:
     progress(f"[{sc.name}] rigid-only response (baseline of the flexible parts)")
-    rigid_df = rigid_response(sc, cache_dir)
+    rigid_df, system = rigid_response(sc, cache_dir)
     progress(f"[{sc.name}] fast solver, cold and warm x{repeats}")
     try:
         fast = run_fast(sc, repeats=repeats, cache_dir=cache_dir, cold=True)
     except RuntimeError as e:
         raise ComparisonFailed([f"sadacs failed: {e}"]) from None
     fast_df = fast.result.to_frame()
-    system = Simulator(sc, cache_dir, flexible=False).system
     size = scene_size(system)
     failures += check_run(fast_df, sc, system, rigid_df, "sadacs")
     if failures:

@@ -93,15 +93,13 @@ def evaluate(name: str, spec: dict, defaults: dict, overrides=(), reference_fn=N
     path = ROOT / "scenarios" / f"{spec.get('file', name)}.toml"
     sc = load_scenario(path, list(overrides), spec.get("variant", defaults.get("variant", "ci")))
     ew = early_window(sc)
-    rigid_df = rigid_response(sc, cache_dir)
+    rigid_df, system = rigid_response(sc, cache_dir)
     failed = []
     try:
         fast = run_fast(sc, repeats=1, cache_dir=cache_dir)
     except RuntimeError as e:
         return {"metrics": {}, "counters": {}, "ref_error": {}, "failed": [f"sadacs failed: {e}"]}
     fast_df = fast.result.to_frame()
-    from sadacs.system import build_system
-    system = build_system(sc, cache_dir)
     size = scene_size(system)
     failed += check_run(fast_df, sc, system, rigid_df, "sadacs")
     truth, half, causes = _truth(sc, spec, reference_fn, cache_dir)
@@ -259,9 +257,9 @@ def _applicable(name: str, spec: dict, defaults: dict, cache_dir=None) -> dict[s
     out = {}
     if base is None:
         return {k: (None, 0.0) for k in cands}
-    rigid_df = rigid_response(sc, cache_dir)
+    rigid_df, rigid_system = rigid_response(sc, cache_dir)
     base_df = base.to_frame()
-    size = scene_size(Simulator(sc, cache_dir, flexible=False).system)
+    size = scene_size(rigid_system)
     ew = early_window(sc)
     for k, ovr in cands.items():
         if ovr is None:

@@ -18,16 +18,18 @@ sentence naming the time, the channel and the physical reason:
   flexible rotations as vectors (paper, "Multibody Structural Merge"); the reference's flexible
   bodies are linear in their modal coordinates. Beyond 0.2 rad neither means anything.
 
-The component size is ``comparisons.metrics.component_size``: twice the largest distance of an
-interface or sensor point from the component's centre of mass (at least its radius of gyration).
+The component size is ``ReducedComponent.size`` (twice the largest distance of an interface or
+sensor point from the component's centre of mass, at least its radius of gyration), and the
+deflection limit the fast solver's own run-time monitor (``sadacs.simulate.DEFLECTION_LIMIT``).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .metrics import channel_of, component_size, quantity
+from sadacs.simulate import DEFLECTION_LIMIT
 
-DEFLECTION_LIMIT = 0.1
+from .metrics import channel_of, quantity
+
 FLEX_ROTATION_LIMIT = 0.2
 
 
@@ -65,7 +67,7 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: b
                 continue
             D = df[[f"{ch}.{k}" for k in "xyz"]].to_numpy()
             mag = np.linalg.norm(D, axis=1)
-            L = component_size(comp)
+            L = float(comp.size)
             i = int(np.argmax(mag))
             if mag[i] > DEFLECTION_LIMIT * L:
                 first = int(np.argmax(mag > DEFLECTION_LIMIT * L))

@@ -151,16 +151,10 @@ def _group_scales(cols: list[str], X: np.ndarray) -> dict[str, float]:
     return out
 
 
-def component_size(comp) -> float:
-    """Characteristic length of a reduced component (m): ``ReducedComponent.size`` (twice the
-    largest distance of an interface or sensor point from its centre of mass, at least its radius
-    of gyration)."""
-    return float(comp.size)
-
-
 def scene_size(system) -> float:
-    """The largest component size of a system (m): the scene's length scale."""
-    return max(component_size(c) for c in system.comps)
+    """The largest component size of a system (m, ``ReducedComponent.size``): the scene's length
+    scale."""
+    return max(float(c.size) for c in system.comps)
 
 
 def scene_scales(cols: list[str], B: np.ndarray, size: float = 0.0) -> dict[str, float]:

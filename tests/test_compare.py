@@ -131,7 +131,7 @@ def test_closed_loop_slew_headline_is_not_from_rounding_noise():
     sim = Simulator(sc)
     fast = sim.run(progress=False).to_frame()
     ref = run_reference(sc).result.to_frame()
-    rows = compare_tables(fast, ref, early_window(sc), rigid_df=rigid_response(sc), size=scene_size(sim.system))
+    rows = compare_tables(fast, ref, early_window(sc), rigid_df=rigid_response(sc)[0], size=scene_size(sim.system))
     value, col, metric = headline(rows)
     assert col == "sensor.array.tip.disp.z" and metric == "flex_nrms"
     assert value < 1e-3                                   # measured 3.4e-5

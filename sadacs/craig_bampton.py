@@ -35,8 +35,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .components import (FEComponent, RigidComponentModel, mass_properties_from_rigid_mass,
-                         rigid_mass_matrix, rigid_modes, transport)
+from .components import (FEComponent, RigidComponentModel, fit_operator,  # noqa: F401 (public here too)
+                         mass_properties_from_rigid_mass, patch_dofs, patch_operator, rigid_mass_matrix,
+                         rigid_modes, transport)
 
 #: hand-maintained part of the reduction code version (see :func:`reduction_code_version`)
 CACHE_VERSION = "cb-1"
@@ -103,30 +104,11 @@ class ReducedComponent:
         return self.omega_fixed / (2 * np.pi)
 
 
-def fit_operator(points: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """(6, 3k) least-squares rigid fit of nodal displacements of ``points`` (k, 3):
-    returns [u at ``at``, theta] minimising sum |u_i - (u_c + theta x r_i)|^2."""
-    k = points.shape[0]
-    c = points.mean(axis=0)
-    r = points - c
-    A = (r * r).sum() * np.eye(3) - r.T @ r
-    Ainv = np.linalg.pinv(A)
-    F = np.zeros((6, 3 * k))
-    for i in range(k):
-        F[:3, 3 * i:3 * i + 3] = np.eye(3) / k
-        rx = np.array([[0, -r[i, 2], r[i, 1]], [r[i, 2], 0, -r[i, 0]], [-r[i, 1], r[i, 0], 0]])
-        F[3:, 3 * i:3 * i + 3] = Ainv @ rx
-    # transport from the centroid to the requested point: u_at = u_c + theta x (at - c)
-    d = np.asarray(at, float) - c
-    Dx = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
-    F[:3] -= Dx @ F[3:]
-    return F
-
-
 def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedComponent:
     """Craig-Bampton reduction of a finite-element component (our own, scipy sparse)."""
     n_nodes = comp.n_nodes
-    ndof = 3 * n_nodes
+    d = int(comp.dofs_per_node)
+    ndof = d * n_nodes
     m = len(comp.interfaces)
     n_c = 6 * m
     is_slave = np.zeros(ndof, dtype=bool)
@@ -136,16 +118,18 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     for i, itf in enumerate(comp.interfaces):
         for node in itf.nodes:
             x = comp.nodes[node] - itf.point
-            dofs = 3 * node + np.arange(3)
+            dofs = d * node + np.arange(d)
             slave_dofs.extend(dofs)
             is_slave[dofs] = True
-            # u = u_i + theta_i x x  ->  [I, -skew(x)]
+            # u = u_i + theta_i x x  ->  [I, -skew(x)]; a nodal rotation (d = 6) = theta_i -> [0, I]
             blk = np.hstack([np.eye(3), -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])])
+            if d == 6:
+                blk = np.vstack([blk, np.hstack([np.zeros((3, 3)), np.eye(3)])])
             rr, cc = np.nonzero(blk)
             rows.extend(r0 + rr)
             cols.extend(6 * i + cc)
             vals.extend(blk[rr, cc])
-            r0 += 3
+            r0 += d
     slave_dofs = np.asarray(slave_dofs)
     interior = np.flatnonzero(~is_slave)
     T = sp.csr_matrix((vals, (rows, cols)), shape=(len(slave_dofs), n_c))
@@ -162,12 +146,27 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     KIB = (K_IS @ T).toarray()
     Psi = -lu.solve(KIB)                                   # (nI, n_c)
     Psi -= lu.solve(K_II @ Psi + KIB)                      # one step of iterative refinement
+    # A rigid motion of the interfaces moves the interior rigidly: Psi Gc = G_I exactly (Gc: the
+    # interfaces' motions under a rigid motion at the origin, G_I: the interior DOF's). The solve
+    # meets it only to ~eps cond(K_II) (8e-7 of a thin plate's rotary inertia, measured), which
+    # would enter the mass properties and M_CC; restore the identity by the least change.
+    Gc = np.vstack([transport(itf.point) for itf in comp.interfaces])       # (6m, 6) rigid motions
+    G_I = rigid_modes(comp.nodes, d)[interior]
+    Psi += (G_I - Psi @ Gc) @ np.linalg.solve(Gc.T @ Gc, Gc.T)
 
     n_f = int(comp.fixed_interface_modes)
     n_f = min(n_f, len(interior))
     if n_f > 0 and (n_f >= len(interior) - 1 or len(interior) <= 600):
-        # small interior (or all modes asked for): dense generalised eigensolution
-        w2, Phi = sla.eigh(K_II.toarray(), M_II.toarray(), subset_by_index=(0, n_f - 1))
+        # small interior (or all modes asked for): dense generalised eigensolution, in the
+        # inverse form M phi = (1/omega^2) K phi (Cholesky of the clamped K_II): the lowest modes
+        # are then the best-conditioned ones. The direct form K phi = omega^2 M phi loses
+        # eps * max(omega^2) / omega_1^2 of them (1e-4 relative on a 100-element frame with
+        # rotational DOF, against 1e-9 here)
+        nI = len(interior)
+        mu, Phi = sla.eigh(M_II.toarray(), K_II.toarray(), subset_by_index=(nI - n_f, nI - 1))
+        mu, Phi = mu[::-1], Phi[:, ::-1]
+        Phi /= np.sqrt(np.einsum("ij,ij->j", Phi, M_II @ Phi))
+        w2 = 1.0 / mu
         big = np.abs(Phi).argmax(axis=0)
         Phi *= np.sign(Phi[big, np.arange(n_f)])
         w2 = np.maximum(w2, 0.0)
@@ -204,7 +203,6 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     # K_CC annihilates the rigid motions exactly in exact arithmetic; rounding of the sparse
     # solve leaves ~1e-13 |K| there, which would act as a spurious gimbal stiffness. Project it
     # out (with one interface K_CC is then zero to rounding of the projection).
-    Gc = np.vstack([transport(itf.point) for itf in comp.interfaces])       # (6m, 6) rigid motions
     Pc = np.eye(n_c) - Gc @ np.linalg.solve(Gc.T @ Gc, Gc.T)
     K_CC = Pc @ (0.5 * (K_CC + K_CC.T)) @ Pc
     if m == 1:
@@ -232,18 +230,119 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
         imaps[i, :, n_f + 6 * i:n_f + 6 * i + 6] = np.eye(6)
     smaps = np.zeros((len(comp.sensors), 6, n))
     for s, sen in enumerate(comp.sensors):
-        dofs = (3 * sen.nodes[:, None] + np.arange(3)).ravel()
-        smaps[s] = fit_operator(comp.nodes[sen.nodes], sen.point) @ shapes_at(dofs)
+        F, dofs = patch_operator(comp.nodes, sen.nodes, d, sen.point)
+        smaps[s] = F @ shapes_at(dofs)
 
-    G = rigid_modes(comp.nodes)
+    G = rigid_modes(comp.nodes, d)
     mass, com, inertia = mass_properties_from_rigid_mass(G.T @ (M @ G))
-    shapes = shapes_at(np.arange(ndof)) if keep_shapes else None
+    # full shapes: the nodal translations (3N, n), whatever the DOF per node
+    shapes = shapes_at(patch_dofs(np.arange(n_nodes), d, translations_only=True)) if keep_shapes else None
     return ReducedComponent(
         comp.name, Mr, Kr, n_f, np.sqrt(w2),
         tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
         tuple(s.name for s in comp.sensors),
         np.array([s.point for s in comp.sensors]).reshape(-1, 3), smaps,
         mass, com, inertia, n_nodes, False, shapes)
+
+
+def delivered_component(name: str, M, K, interface_names, interface_points, sensor_names=(),
+                        sensor_points=None, output=None, coordinates: str = "boundary_first",
+                        n_keep: int | None = None, where: str | None = None) -> ReducedComponent:
+    """A Craig-Bampton model delivered by a structures team, as a :class:`ReducedComponent`.
+
+    M, K : (6 m + q) reduced mass and stiffness over the boundary DOF (6 per interface node:
+        [u, theta] at its point, component axes, interfaces in order) and q fixed-interface modal
+        coordinates; ``coordinates`` = "boundary_first" (NASTRAN's a-set order: boundary, then
+        modes) or "modes_first".
+    output : (6 s, 6 m + q) output transformation matrix, rows [u, theta] of each sensor at its
+        point, same column order; required when there are sensors.
+    n_keep : modal coordinates kept (lowest frequencies first); None keeps all.
+
+    The modal block is brought to the form our reduction has (``M_FF = I``,
+    ``K_FF = diag(omega^2)``, by its own generalised eigensolution, a change of the modal
+    coordinates only), so it enters the merge exactly as our reductions do. Refused: sizes that
+    disagree, unsymmetric or non-finite matrices, M not positive definite, a stiffness coupling
+    between modes and boundary (not Craig-Bampton form), a boundary stiffness that does not
+    annihilate the rigid motions."""
+    where = where or f"components.{name}"
+    M, K = np.asarray(M, float), np.asarray(K, float)
+    m = len(interface_names)
+    nb = 6 * m
+    n = M.shape[0]
+    if M.shape != K.shape or M.shape != (n, n) or n < nb:
+        raise ValueError(f"{where}: M is {M.shape[0]} x {M.shape[1]} and K {K.shape[0]} x {K.shape[1]}; both "
+                         f"must be the same square size, at least 6 x {m} interface(s) = {nb}")
+    for label, A in (("mass", M), ("stiffness", K)):
+        if not np.isfinite(A).all():
+            raise ValueError(f"{where}.{label}: non-finite entries")
+        amax = float(np.abs(A).max()) or 1.0
+        asym = float(np.abs(A - A.T).max()) / amax
+        if asym > 1e-10:
+            raise ValueError(f"{where}.{label}: not symmetric (max |A - A^T| = {asym:.3g} of max |A|)")
+    M, K = 0.5 * (M + M.T), 0.5 * (K + K.T)
+    q = n - nb
+    order = (np.r_[nb:n, 0:nb] if coordinates == "boundary_first" else np.arange(n))
+    M, K = M[np.ix_(order, order)], K[np.ix_(order, order)]
+    lo = float(sla.eigvalsh(M, subset_by_index=(0, 0))[0])
+    if lo <= 0:
+        raise ValueError(f"{where}.mass: M is not positive definite (smallest eigenvalue {lo:.4g})")
+    Kqb = K[:q, q:]
+    if q and np.abs(Kqb).max() > 1e-8 * np.abs(K).max():
+        raise ValueError(f"{where}.stiffness: modal and boundary coordinates are coupled by stiffness "
+                         f"(max |K_qb| = {np.abs(Kqb).max():.3g} of max |K| {np.abs(K).max():.3g}): not a "
+                         f"Craig-Bampton model with {m} interface(s) (check 'coordinates' and the interface count)")
+    if q:
+        w2, V = sla.eigh(K[:q, :q], M[:q, :q])
+        if w2[0] <= 0:
+            raise ValueError(f"{where}.stiffness: a fixed-interface mode has zero or negative stiffness "
+                             f"({w2[0]:.4g}); fixed-interface modes are the clamped structure's")
+    else:
+        w2, V = np.zeros(0), np.zeros((0, 0))
+    n_f = q if n_keep is None else int(n_keep)
+    if n_f > q:
+        raise ValueError(f"{where}.fixed_interface_modes: {n_f} asked, but the model has {q} modal coordinates")
+    V = V[:, :n_f]
+    # coordinates z = [eta (n_f); boundary]: the modal change q = V eta
+    T = np.zeros((n, n_f + nb))
+    T[:q, :n_f] = V
+    T[q:, n_f:] = np.eye(nb)
+    Mr, Kr = T.T @ M @ T, T.T @ K @ T
+    Mr[:n_f, :n_f] = np.eye(n_f)
+    Kr[:n_f, :n_f] = np.diag(w2[:n_f])
+    Kr[:n_f, n_f:] = Kr[n_f:, :n_f] = 0.0
+    pts = np.asarray(interface_points, float).reshape(m, 3)
+    Gc = np.vstack([transport(p) for p in pts])                 # rigid motion at the origin
+    Mbb, Kbb = Mr[n_f:, n_f:], Kr[n_f:, n_f:]
+    rq = float(sla.eigvalsh(Gc.T @ Kbb @ Gc, Gc.T @ Mbb @ Gc)[-1])
+    first = float(w2[0]) if q else float(np.max(np.diag(Kbb) / np.maximum(np.diag(Mbb), 1e-300)))
+    if rq > 1e-6 * first:
+        raise ValueError(f"{where}.stiffness: the boundary stiffness does not annihilate the rigid motions "
+                         f"of the interface points (largest eigenvalue on them {rq:.4g} (rad/s)^2 against "
+                         f"{first:.4g} for the first fixed-interface mode): a grounded model, or interface "
+                         f"points that do not match the matrices")
+    Pc = np.eye(nb) - Gc @ np.linalg.solve(Gc.T @ Gc, Gc.T)
+    Kbb = np.zeros((nb, nb)) if m == 1 else Pc @ Kbb @ Pc
+    Kr[n_f:, n_f:] = 0.5 * (Kbb + Kbb.T)
+    Mr = 0.5 * (Mr + Mr.T)
+    s = len(sensor_names)
+    if s and output is None:
+        raise ValueError(f"{where}.output: the model has sensors, so it needs an output transformation "
+                         f"matrix (6 rows per sensor)")
+    smaps = np.zeros((s, 6, n_f + nb))
+    if s:
+        O = np.asarray(output, float)
+        if O.shape != (6 * s, n):
+            raise ValueError(f"{where}.output: the matrix is {O.shape[0]} x {O.shape[1]}; {s} sensor(s) x 6 rows "
+                             f"by {n} coordinates expected")
+        smaps = (O[:, order] @ T).reshape(s, 6, n_f + nb)
+    imaps = np.zeros((m, 6, n_f + nb))
+    for i in range(m):
+        imaps[i, :, n_f + 6 * i:n_f + 6 * i + 6] = np.eye(6)
+    mass, com, inertia = mass_properties_from_rigid_mass(Gc.T @ Mbb @ Gc)
+    return ReducedComponent(
+        name, Mr, Kr, n_f, np.sqrt(w2[:n_f]), tuple(interface_names), pts, imaps,
+        tuple(sensor_names), np.asarray(sensor_points if s else np.zeros((0, 3)), float).reshape(-1, 3),
+        smaps, mass, com, inertia, 0, False, None)
 
 
 def reduce_rigid(comp: RigidComponentModel) -> ReducedComponent:
@@ -388,7 +487,8 @@ def reduction_key_text(comp: FEComponent, keep_shapes: bool = False, version: st
     d = {"cache": "reduction",
          "version": reduction_code_version() if version is None else version,
          "name": comp.name, "n_nodes": int(comp.n_nodes),
-         "fixed_interface_modes": int(comp.fixed_interface_modes), "keep_shapes": bool(keep_shapes)}
+         "fixed_interface_modes": int(comp.fixed_interface_modes), "keep_shapes": bool(keep_shapes),
+         "dofs_per_node": int(comp.dofs_per_node)}
     if comp.spec:
         d["spec"] = comp.spec
     else:

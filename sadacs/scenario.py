@@ -112,18 +112,60 @@ class Material(_Model):
 
 
 class Patch(_Model):
-    """An interface or sensor location: a face of the box, or a point (with optional radius)."""
+    """An interface or sensor location: a face of the component's bounding box, a point (with
+    optional radius), a node of a user's FE model (``node``: its id) or a named node set of it
+    (``group``, e.g. a mesh's physical group)."""
     face: Literal["x-", "x+", "y-", "y+", "z-", "z+"] | None = None
     point: Vec3 | None = None
     radius: Num | None = Field(default=None, gt=0, description="m; nodes within radius of the point")
+    node: Int | None = None
+    group: Str | None = None
 
     @model_validator(mode="after")
     def _one_of(self):
-        if (self.face is None) == (self.point is None):
-            raise ValueError("give exactly one of 'face' or 'point'")
+        given = [k for k in ("face", "point", "node", "group") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of 'face', 'point', 'node' or 'group'"
+                             + (f" (got {', '.join(given)})" if given else ""))
         if self.radius is not None and self.point is None:
             raise ValueError("'radius' goes with 'point'")
         return self
+
+
+class LumpedMass(_Model):
+    """A lumped mass (battery, electronics, balance mass) at ``point`` (component frame), attached
+    like a sensor: to the nodes within ``radius``, to ``node``, to a named node set ``group``,
+    or by default to the nearest node and the nodes of the elements around it. It moves with the
+    least-squares rigid fit of its patch (one 6-DOF node: with that node)."""
+    point: Vec3
+    mass: Num = Field(gt=0, description="kg")
+    inertia: Mat3 = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    radius: Num | None = Field(default=None, gt=0)
+    node: Int | None = None
+    group: Str | None = None
+
+    @field_validator("inertia")
+    @classmethod
+    def _psd(cls, v):
+        J = np.array(v, dtype=float)
+        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(J).max())):
+            raise ValueError("inertia must be symmetric")
+        ev = np.linalg.eigvalsh(J)
+        if ev.min() < -1e-12 * max(1.0, abs(ev).max()):
+            raise ValueError(f"inertia must be positive semi-definite (eigenvalues {ev.tolist()})")
+        return v
+
+    @model_validator(mode="after")
+    def _one_attachment(self):
+        given = [k for k in ("radius", "node", "group") if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise ValueError(f"attach by at most one of 'radius', 'node' or 'group' (got {', '.join(given)})")
+        return self
+
+    # the attachment as a patch (sensor rules)
+    @property
+    def face(self):
+        return None
 
 
 class _Component(_Model):
@@ -148,6 +190,7 @@ class BoxComponent(_Component):
     fixed_interface_modes: Int = Field(ge=0)
     interfaces: dict[str, Patch]
     sensors: dict[str, Patch] = {}
+    masses: list[LumpedMass] = []
 
     @field_validator("size")
     @classmethod
@@ -184,6 +227,7 @@ class RigidComponent(_Component):
     inertia: Mat3
     interfaces: dict[str, Patch]
     sensors: dict[str, Patch] = {}
+    masses: list[LumpedMass] = []
 
     @field_validator("inertia")
     @classmethod
@@ -209,7 +253,88 @@ class RigidComponent(_Component):
         return v
 
 
-ComponentSpec = Annotated[Union[BoxComponent, RigidComponent], Field(discriminator="shape")]
+class _FileComponent(_Component):
+    """A component from a user's FE model: what every such format shares."""
+    fixed_interface_modes: Int = Field(ge=0)
+    interfaces: dict[str, Patch]
+    sensors: dict[str, Patch] = {}
+    masses: list[LumpedMass] = []
+
+
+class MatricesComponent(_FileComponent):
+    """Assembled matrices: Matrix Market M and K (symmetric, free-free, SI) and a node table
+    (one header line, then ``id,x,y,z`` per node), 3 or 6 DOF per node in node-table order.
+    Paths are relative to the scenario file."""
+    shape: Literal["matrices"]
+    mass: Str
+    stiffness: Str
+    nodes: Str
+    dofs_per_node: Literal[3, 6] = 3
+
+
+class NastranComponent(_FileComponent):
+    """A NASTRAN model: GRID coordinates from a bulk-data file ``bdf``, M and K from an OP4 file
+    (``op4``) or a punch file of DMIG cards (``punch``), by matrix name (defaults: the g-set
+    matrices MGG and KGG), read with pyNastran. Paths are relative to the scenario file."""
+    shape: Literal["nastran"]
+    bdf: Str
+    op4: Str | None = None
+    punch: Str | None = None
+    mass: Str = "MGG"
+    stiffness: Str = "KGG"
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.op4 is None) == (self.punch is None):
+            raise ValueError("give exactly one of 'op4' or 'punch' (the file holding M and K)")
+        return self
+
+
+class MeshComponent(_FileComponent):
+    """A solid mesh (tetrahedra or hexahedra; any format meshio reads, gmsh ``.msh`` among them)
+    assembled with scikit-fem: ``element`` "tet10" (quadratic tetrahedra, default for tets),
+    "tet4", "hex27" (default for hexes) or "hex8"; ``scale`` multiplies the file's coordinates
+    (0.001 for a file in mm). Interfaces and sensors may name the mesh's physical groups."""
+    shape: Literal["mesh"]
+    file: Str
+    material: Str
+    element: Literal["auto", "tet10", "tet4", "hex27", "hex8"] = "auto"
+    scale: Num = Field(default=1.0, gt=0)
+
+
+class CraigBamptonComponent(_Component):
+    """A Craig-Bampton model delivered by a structures team: reduced M and K (Matrix Market) over
+    the 6 boundary DOF of each interface node (ux uy uz rx ry rz at its point, in the order of
+    ``interfaces``) and the fixed-interface modal coordinates; ``coordinates`` says which come
+    first. ``output``: the output transformation matrix (Matrix Market, 6 rows per sensor in the
+    order of ``sensors``: [u, theta] at the sensor point). ``fixed_interface_modes``: how many of
+    the modal coordinates to keep (lowest frequencies first; default all)."""
+    shape: Literal["craig_bampton"]
+    mass: Str
+    stiffness: Str
+    output: Str | None = None
+    coordinates: Literal["boundary_first", "modes_first"] = "boundary_first"
+    fixed_interface_modes: Int | None = Field(default=None, ge=0)
+    interfaces: dict[str, Patch]
+    sensors: dict[str, Patch] = {}
+
+    @field_validator("interfaces", "sensors")
+    @classmethod
+    def _points_only(cls, v):
+        for k, p in v.items():
+            if p.point is None or p.radius is not None:
+                raise ValueError(f"{k}: a Craig-Bampton model's interfaces and sensors are points "
+                                 f"(where its boundary node / output point is)")
+        return v
+
+
+#: components read from files (their paths are relative to the scenario file)
+FILE_KEYS = {"matrices": ("mass", "stiffness", "nodes"), "nastran": ("bdf", "op4", "punch"),
+             "mesh": ("file",), "craig_bampton": ("mass", "stiffness", "output")}
+SHAPES = ("box", "rigid", "matrices", "nastran", "mesh", "craig_bampton")
+
+ComponentSpec = Annotated[Union[BoxComponent, RigidComponent, MatricesComponent, NastranComponent,
+                                MeshComponent, CraigBamptonComponent], Field(discriminator="shape")]
 
 
 class Body(_Model):
@@ -474,7 +599,7 @@ _MAX_MESSAGES = 20
 def _fmt_loc(loc) -> str:
     loc = list(loc)
     # the discriminated union of components puts the tag after the component's name
-    if len(loc) >= 3 and loc[0] == "components" and loc[2] in ("box", "rigid"):
+    if len(loc) >= 3 and loc[0] == "components" and loc[2] in SHAPES:
         del loc[2]
     return ".".join(_key(x) for x in loc)
 
@@ -504,9 +629,9 @@ def _fmt_error(err: dict) -> str:
     if kind == "value_error":
         return msg.removeprefix("Value error, ")
     if kind == "union_tag_not_found":
-        return "missing: this key is required (\"box\" or \"rigid\")"
+        return f"missing: this key is required (one of {', '.join(map(json.dumps, SHAPES))})"
     if kind == "union_tag_invalid":
-        return f"unknown shape {err.get('ctx', {}).get('tag')!r}; expected \"box\" or \"rigid\""
+        return f"unknown shape {err.get('ctx', {}).get('tag')!r}; expected one of {', '.join(map(json.dumps, SHAPES))}"
     got = _describe(err.get("input"))
     if kind in _EXPECTED:
         return f"{_EXPECTED[kind]}, got {got}"
@@ -680,7 +805,36 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
             apply_override(raw, a)
         except ScenarioError as e:
             raise ScenarioError(f"{path}: {e}") from None
+    _resolve_paths(raw, path.parent)
     return parse_scenario(raw, source=str(path), clip_modes=False)
+
+
+def file_digests(sc: "Scenario") -> dict:
+    """sha256 of every file a scenario's components read (component -> key -> digest): the
+    content a cache key must cover, since the scenario names the files only."""
+    from .fe_import import file_digest
+    out = {}
+    for cname, c in sc.components.items():
+        for k in FILE_KEYS.get(c.shape, ()):
+            f = getattr(c, k, None)
+            if f is not None:
+                out.setdefault(cname, {})[k] = file_digest(f) if Path(f).is_file() else None
+    return out
+
+
+def _resolve_paths(raw: dict, base: Path) -> None:
+    """Make the file paths of components read from files (:data:`FILE_KEYS`) absolute, relative
+    to the scenario file's folder (a scenario given as a dict: relative to the working folder)."""
+    comps = raw.get("components") if isinstance(raw, dict) else None
+    if not isinstance(comps, dict):
+        return
+    for c in comps.values():
+        if not isinstance(c, dict) or not isinstance(c.get("shape"), str) or c["shape"] not in FILE_KEYS:
+            continue
+        for k in FILE_KEYS[c["shape"]]:
+            v = c.get(k)
+            if isinstance(v, str) and v and not Path(v).is_absolute():
+                c[k] = str((base / v).resolve())
 
 
 def parse_scenario(raw: dict, source: str = "<scenario>", *, clip_modes: bool = True) -> Scenario:
@@ -849,13 +1003,24 @@ def check_references(sc: Scenario) -> list[str]:
     """Cross-reference and topology checks; returns messages ``key.path: reason``."""
     out: list[str] = []
     for cname, c in sc.components.items():
-        if isinstance(c, BoxComponent):
-            if c.material not in sc.materials:
-                out.append(f"components.{cname}.material: unknown material {c.material!r} "
-                           f"(defined: {sorted(sc.materials)})")
-            for kind in ("interfaces", "sensors"):
-                for pname, p in getattr(c, kind).items():
-                    out += _patch_in_box(c, p, f"components.{cname}.{kind}.{pname}")
+        if isinstance(c, (BoxComponent, MeshComponent)) and c.material not in sc.materials:
+            out.append(f"components.{cname}.material: unknown material {c.material!r} "
+                       f"(defined: {sorted(sc.materials)})")
+        if isinstance(c, (BoxComponent, RigidComponent)):
+            for kind in ("interfaces", "sensors", "masses"):
+                items = getattr(c, kind).items() if kind != "masses" else enumerate(c.masses)
+                for pname, p in items:
+                    where = f"components.{cname}.{kind}.{pname}"
+                    if p.node is not None or p.group is not None:
+                        out.append(f"{where}: 'node' and 'group' name nodes of a user's FE model; "
+                                   f"a {c.shape} component takes {'a face or ' if c.shape == 'box' else ''}a point")
+                    elif isinstance(c, BoxComponent):
+                        out += _patch_in_box(c, p, where)
+        for k in FILE_KEYS.get(c.shape, ()):
+            f = getattr(c, k, None)
+            if f is not None and not Path(f).is_file():
+                out.append(f"components.{cname}.{k}: {f!r} is not a file"
+                           + ("" if Path(f).is_absolute() else " (paths are relative to the scenario file)"))
     out += _unique([b.name for b in sc.bodies], "bodies")
     out += _unique([h.name for h in sc.hinges], "hinges")
     out += _unique([ld.name for ld in sc.loads], "loads")

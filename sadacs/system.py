@@ -14,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .components import box_component, rigid_component
-from .craig_bampton import ReducedComponent, reduce_cached, reduce_rigid
+from .components import FEComponent, box_component, imported_component, rigid_component
+from .craig_bampton import ReducedComponent, delivered_component, reduce_cached, reduce_rigid
 from .gimbal import sequence_axes
 from .rotations import quat_to_matrix
-from .scenario import BoxComponent, Scenario
+from .scenario import (BoxComponent, CraigBamptonComponent, MatricesComponent, MeshComponent,
+                       NastranComponent, RigidComponent, Scenario)
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,54 @@ class System:
         return np.array([h.angles for h in self.hinges]).reshape(-1, 3)
 
 
+def fe_component(cname: str, sc: Scenario) -> FEComponent | None:
+    """The finite-element model of component ``cname``: built (box), or read from the user's
+    files (matrices, NASTRAN, solid mesh) and checked; None for a rigid component and for a
+    delivered Craig-Bampton model (already reduced, no nodal model)."""
+    spec = sc.components[cname]
+    where = f"components.{cname}"
+    if isinstance(spec, BoxComponent):
+        return box_component(cname, spec, sc.materials[spec.material])
+    if isinstance(spec, MatricesComponent):
+        from .fe_import import read_matrices
+        return imported_component(cname, read_matrices(spec, where), spec, where)
+    if isinstance(spec, NastranComponent):
+        from .nastran import read_nastran
+        fe_model = read_nastran(spec.bdf, op4=spec.op4, punch=spec.punch, mass=spec.mass,
+                                stiffness=spec.stiffness)
+        return imported_component(cname, fe_model, spec, where)
+    if isinstance(spec, MeshComponent):
+        from .mesh_import import read_mesh
+        mat = sc.materials[spec.material]
+        fe_model = read_mesh(spec.file, mat.E, mat.nu, mat.rho, element=spec.element, scale=spec.scale)
+        return imported_component(cname, fe_model, spec, where)
+    return None
+
+
+def reduced_component(cname: str, sc: Scenario, cache_dir=None, keep_shapes: bool = False,
+                      stats: dict | None = None) -> ReducedComponent:
+    """Component ``cname`` in reduced coordinates: an FE model through the Craig-Bampton
+    reduction (and its cache), a delivered Craig-Bampton model as given, a rigid one."""
+    spec = sc.components[cname]
+    if isinstance(spec, RigidComponent):
+        return reduce_rigid(rigid_component(cname, spec))
+    if isinstance(spec, CraigBamptonComponent):
+        from .fe_import import read_matrix
+        where = f"components.{cname}"
+        M = read_matrix(spec.mass, f"{where}.mass").toarray()
+        K = read_matrix(spec.stiffness, f"{where}.stiffness").toarray()
+        out = None
+        if spec.output is not None:
+            import scipy.io
+            out = scipy.io.mmread(spec.output)
+            out = out.toarray() if hasattr(out, "toarray") else np.asarray(out, float)
+        return delivered_component(
+            cname, M, K, tuple(spec.interfaces), [p.point for p in spec.interfaces.values()],
+            tuple(spec.sensors), [p.point for p in spec.sensors.values()], out, spec.coordinates,
+            spec.fixed_interface_modes, where)
+    return reduce_cached(fe_component(cname, sc), cache_dir, keep_shapes, stats)
+
+
 def build_system(sc: Scenario, cache_dir: Path | None | bool = None, keep_shapes: bool = False,
                  progress=None) -> System:
     """Build and reduce every component used by a body (each once), lay out the tree."""
@@ -100,12 +149,7 @@ def build_system(sc: Scenario, cache_dir: Path | None | bool = None, keep_shapes
     reduced: dict[str, ReducedComponent] = {}
     used = [b.component for b in sc.bodies]
     for cname in dict.fromkeys(used):
-        spec = sc.components[cname]
-        if isinstance(spec, BoxComponent):
-            fe_comp = box_component(cname, spec, sc.materials[spec.material])
-            reduced[cname] = reduce_cached(fe_comp, cache_dir, keep_shapes, stats)
-        else:
-            reduced[cname] = reduce_rigid(rigid_component(cname, spec))
+        reduced[cname] = reduced_component(cname, sc, cache_dir, keep_shapes, stats)
         if progress:
             progress(cname)
     comps = tuple(reduced[b.component] for b in sc.bodies)

@@ -56,25 +56,61 @@ def _parse_angles(system, items: list[str]) -> np.ndarray:
 
 def cmd_modes(args) -> int:
     from .merge import merge
-    from .modes import system_modes
+    from .modes import DIRECTIONS, component_effective_mass, system_modes, system_participation
     from .scenario import load_scenario
     from .system import build_system
 
     sc = load_scenario(args.file, args.overrides, args.variant)
-    system = build_system(sc, cache_arg(args))
+    plot_dir = Path(args.plot) if args.plot else None
+    if plot_dir is not None and plot_dir.exists() and not plot_dir.is_dir():
+        raise ValueError(f"--plot {plot_dir}: exists and is not a directory")
+    system = build_system(sc, cache_arg(args), keep_shapes=plot_dir is not None)
     comps = {}
     for b, c in zip(sc.bodies, system.comps):
-        comps.setdefault(b.component, {
+        if b.component in comps:
+            continue
+        em = component_effective_mass(c, 0)
+        comps[b.component] = {
             "nodes": int(c.n_nodes), "mass": float(c.mass), "com": c.com.tolist(),
             "inertia": c.inertia.tolist(), "fixed_interface_hz": c.fixed_interface_hz.tolist(),
-            "rigid": bool(c.rigid), "coordinates": int(c.n)})
+            "rigid": bool(c.rigid), "coordinates": int(c.n),
+            # effective masses of the fixed-interface modes about the first interface: kg
+            # (translation), kg m^2 about the interface point (rotation); fraction/residual per
+            # direction [tx, ty, tz, rx, ry, rz]
+            "effective_mass": {
+                "interface": em.interface, "point": em.point.tolist(), "hz": em.hz.tolist(),
+                "translation": em.effective[:, :3].tolist(), "rotation": em.effective[:, 3:].tolist(),
+                "total": em.total.tolist(), "fraction": em.fraction.tolist(),
+                "residual": em.residual.tolist()}}
     angles = _parse_angles(system, args.angles)
     merged = merge(system, angles, springs=True)
     m = system_modes(merged, system, cutoff_hz=sc.solver.cutoff_hz, count=sc.solver.retained_modes)
+    sp = system_participation(merged, system, m)
+    participation = []
+    for k in range(m.retained):
+        participation.append({
+            "hz": float(sp.hz[k]),
+            "gimbal": {a: float(sp.gimbal[k, i]) for i, a in enumerate(sp.axes)},
+            "root": sp.root[k].tolist(),
+            "gimbal_gain": {a: float(sp.gimbal_gain[k, i]) for i, a in enumerate(sp.axes)},
+            "root_gain": sp.root_gain[k].tolist(),
+            "gimbal_flexibility": {a: float(sp.gimbal_flexibility[k, i]) for i, a in enumerate(sp.axes)},
+            "root_flexibility": sp.root_flexibility[k].tolist()})
+    kept_g = sp.gimbal_flexibility.sum(axis=0)
+    kept_r = sp.root_flexibility.sum(axis=0)
     out = {"components": comps,
            "system": {"rigid_modes": int(m.n_rigid), "flexible_hz": m.hz.tolist(),
                       "retained": int(m.retained), "merged_coordinates": int(merged.nx),
-                      "angles": {h.name: angles[i].tolist() for i, h in enumerate(system.hinges)}}}
+                      "angles": {h.name: angles[i].tolist() for i, h in enumerate(system.hinges)},
+                      "participation": participation,
+                      "participation_kept": {
+                          "gimbal_flexibility": {a: float(kept_g[i]) for i, a in enumerate(sp.axes)},
+                          "root_flexibility": kept_r.tolist()}}}
+    files = []
+    if plot_dir is not None:
+        from .modes import plot_system_modes
+        files = plot_system_modes(system, merged, m, plot_dir)
+        out["plots"] = [str(f) for f in files]
     if args.json:
         print(json.dumps(out))
     else:
@@ -84,11 +120,28 @@ def cmd_modes(args) -> int:
             print(f"  component {name}: {kind}, mass {c['mass']:.6g} kg, com {np.round(c['com'], 6).tolist()}")
             if c["fixed_interface_hz"]:
                 print("    fixed-interface Hz: " + ", ".join(f"{f:.4g}" for f in c["fixed_interface_hz"]))
+                e = c["effective_mass"]
+                print(f"    effective mass kept about {e['interface']} (" + " ".join(DIRECTIONS) + "): "
+                      + " ".join(f"{x:.1%}" for x in e["fraction"]))
         s = out["system"]
         print(f"  system: {s['merged_coordinates']} merged coordinates, {s['rigid_modes']} rigid modes, "
               f"{s['retained']} retained (cutoff {sc.solver.cutoff_hz} Hz)")
         print("    flexible Hz: " + ", ".join(f"{f:.4g}" for f in s["flexible_hz"][:20])
               + (" ..." if len(s["flexible_hz"]) > 20 else ""))
+        if participation:
+            labels = list(sp.axes) + [f"root.{d}" for d in DIRECTIONS]
+            print("    participation (share of the collocated elastic flexibility; largest 3):")
+            for k in range(m.retained):
+                share = np.concatenate([sp.gimbal_flexibility[k], sp.root_flexibility[k]])
+                top = [i for i in np.argsort(-share)[:3] if share[i] >= 5e-4]
+                items = ", ".join(f"{labels[i]} {share[i]:.1%}" for i in top) or "none"
+                sprung = [f"{a} Gamma^2 {sp.gimbal[k, i] ** 2:.3g}" for i, a in enumerate(sp.axes)
+                          if sp.gimbal[k, i] ** 2 > 1e-9 * max(sp.gimbal_total[i], 1e-300)]
+                print(f"      mode {k + 1:2d} {sp.hz[k]:9.4g} Hz: {items}" + ("; " + ", ".join(sprung) if sprung else ""))
+            allk = np.concatenate([kept_g, kept_r])
+            print("      kept by the retained modes: " + ", ".join(f"{labels[i]} {allk[i]:.1%}" for i in range(len(labels))))
+        if files:
+            print(f"  plots: {len(files)} PNG files -> {plot_dir}")
     return 0
 
 
@@ -210,6 +263,8 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--angles", action="append", default=[], metavar="HINGE=a1,a2,a3",
                    help="evaluate at these Euler angles (rad) instead of the initial ones")
+    p.add_argument("--plot", default=None, metavar="DIR",
+                   help="write one PNG per retained system mode (deformed shapes, 3 projections) to DIR")
     p.set_defaults(func=cmd_modes)
 
     p = sub.add_parser("simulate", help="the fast SADACS solver")

@@ -70,11 +70,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from sadacs.components import FEComponent, box_component, rigid_modes
+from sadacs.components import FEComponent, rigid_modes
 from sadacs.craig_bampton import reduction_key
 from sadacs.gimbal import Pi_matrix, euler_matrix, rot_axis
 from sadacs.rotations import quat_to_matrix
-from sadacs.scenario import BoxComponent, Scenario
+from sadacs.scenario import Scenario
 from sadacs.system import System, build_system
 
 
@@ -219,13 +219,38 @@ def exudyn_basis_with_rigid(modes: ExudynComponentModes) -> np.ndarray:
 # Stage 2: the scene
 # =============================================================================================
 
+class UnsupportedComponent(ValueError):
+    """A component the Exudyn reference cannot model as an FFRF body (the message says why)."""
+
+
 def fe_components(sc: Scenario) -> dict[str, FEComponent]:
-    """The FE components of a scenario used by its bodies (name -> FEComponent)."""
+    """The FE components of a scenario used by its bodies (name -> FEComponent): boxes built,
+    users' models (matrices, NASTRAN, meshes) read exactly as the fast solver reads them.
+
+    Refused (:class:`UnsupportedComponent`): a delivered Craig-Bampton model (no nodal model to
+    float: ``ObjectFFRFreducedOrder`` needs the nodes and the full M and K) and an FE model with
+    6 DOF per node (Exudyn's FEM interface and ``ObjectFFRFreducedOrder`` carry 3 translational
+    DOF per node, so nodal rotations and rotary inertia would be dropped)."""
+    from sadacs.system import fe_component
     out = {}
     for b in sc.bodies:
+        if b.component in out:
+            continue
         spec = sc.components[b.component]
-        if isinstance(spec, BoxComponent) and b.component not in out:
-            out[b.component] = box_component(b.component, spec, sc.materials[spec.material])
+        if spec.shape == "craig_bampton":
+            raise UnsupportedComponent(
+                f"components.{b.component}: a delivered Craig-Bampton model has no nodal FE model, "
+                f"which the Exudyn reference (ObjectFFRFreducedOrder) needs; compare it through the "
+                f"component's FE model (shape = \"matrices\", \"nastran\" or \"mesh\")")
+        fc = fe_component(b.component, sc)
+        if fc is None:
+            continue
+        if fc.dofs_per_node != 3:
+            raise UnsupportedComponent(
+                f"components.{b.component}: the model has {fc.dofs_per_node} DOF per node; the Exudyn "
+                f"reference's FFRF bodies carry 3 translational DOF per node (nodal rotations and "
+                f"rotary inertia cannot enter), so it runs on solid models (3 DOF per node) only")
+        out[b.component] = fc
     return out
 
 

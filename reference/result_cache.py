@@ -102,8 +102,12 @@ class EntryPath(type(Path())):
 def result_key_text(scenario, step, version: str, code: str | None = None) -> str:
     """Canonical JSON of (scenario less ``FAST_ONLY``, step setting, caller's version, code
     version)."""
+    from sadacs.scenario import file_digests
     d = scenario.model_dump(mode="json")
     d["solver"] = {k: v for k, v in d["solver"].items() if k not in FAST_ONLY}
+    files = file_digests(scenario)
+    if files:           # the content of the FE files a component reads (the scenario names them only)
+        d["files"] = files
     return canonical_json({"cache": "reference-result", "scenario": d,
                            "step": "auto" if step == "auto" else repr(float(step)),
                            "version": str(version),

@@ -125,14 +125,24 @@ def mode_report(sc, angles=None, cache_dir=None) -> ModesReport:
 
 def run(sc, cache_dir=None, progress=None, **kw):
     """Run the fast solver; returns a pandas DataFrame (``t`` and one column per channel
-    component, as the command line writes it) with the run's counters and mode updates in
-    ``df.attrs``. Raises :class:`SimulationFailed` (with ``.partial``) if the run left its
+    component, as the command line writes it) with the run's counters, mode updates and the
+    sampled-loop check (:mod:`sadacs.stability`; a RuntimeWarning when truncation hides an
+    instability) in ``df.attrs``. Raises :class:`SimulationFailed` (with ``.partial``) if the run left its
     physics."""
-    from .simulate import simulate as _simulate
-    res = _simulate(_as_scenario(sc), cache_dir, progress, **kw)
+    import warnings
+
+    from .simulate import Simulator
+    from .stability import check_sampled_loop
+    sc = _as_scenario(sc)
+    sim = Simulator(sc, cache_dir, **kw)
+    check = check_sampled_loop(sc, system=sim.system) if sim.has_sampled_control else None
+    if check is not None and (check.hidden or not check.retained.stable):
+        warnings.warn(f"{sc.name}: {check.message()}", RuntimeWarning, stacklevel=2)
+    res = sim.run(progress)
     df = res.to_frame()
     df.attrs["counters"] = dict(res.counters)
     df.attrs["updates"] = list(res.updates)
+    df.attrs["sampled_loop"] = check.to_dict() if check is not None else None
     return df
 
 

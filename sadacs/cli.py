@@ -177,22 +177,28 @@ def _write_json(path: Path, obj) -> None:
 
 def cmd_simulate(args) -> int:
     from .scenario import load_scenario
-    from .simulate import SimulationFailed, simulate
+    from .simulate import SimulationFailed, Simulator
+    from .stability import check_sampled_loop
 
     out = output_path(args)
     log = checked_output(args.log, (".json",), args.file, args.force, "--log") if args.log else None
     if log is not None and log.resolve() == out.resolve():
         raise ValueError(f"--log {log}: is the output table")
     sc = load_scenario(args.file, args.overrides, args.variant)
+    sim = Simulator(sc, cache_arg(args))
+    stability = check_sampled_loop(sc, system=sim.system) if sim.has_sampled_control else None
+    if stability is not None and (stability.hidden or not stability.retained.stable):
+        print(f"warning: {sc.name}: {stability.message()}", file=sys.stderr)
     try:
-        res = simulate(sc, cache_arg(args), progress=None if not args.quiet else False)
+        res = sim.run(None if not args.quiet else False)
     except SimulationFailed as e:
         # keep what was computed: the table and the log up to the failure, marked incomplete
         part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
         e.partial.write(part)
         log = log or out.with_name(f"{out.stem}.incomplete.json")
         _write_json(log, {"complete": False, "failure": {"time": e.time, "where": e.where, "cause": e.cause},
-                          "counters": e.partial.counters, "updates": e.partial.updates})
+                          "counters": e.partial.counters, "updates": e.partial.updates,
+                          "sampled_loop": stability.to_dict() if stability else None})
         print(f"error: {e}", file=sys.stderr)
         print(f"{sc.name}: INCOMPLETE run: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
         return 3
@@ -203,7 +209,8 @@ def cmd_simulate(args) -> int:
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
               f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
     if log is not None:
-        _write_json(log, {"complete": True, "counters": c, "updates": res.updates})
+        _write_json(log, {"complete": True, "counters": c, "updates": res.updates,
+                          "sampled_loop": stability.to_dict() if stability else None})
     return 0
 
 

@@ -110,3 +110,44 @@ def test_reference_refuses_what_it_cannot_float(tmp_path, capsys):
     # the fast solver runs it
     assert main(["simulate", str(path), "--variant", "ci", "--set", "solver.duration=0.05",
                  "-o", str(tmp_path / "s.csv")]) == 0
+
+
+def test_exudyn_linearisation_of_a_tetrahedral_mesh_plate(tmp_path):
+    """The plate as a gmsh file of 4-node tetrahedra (quadratic tet10 elements assembled by
+    scikit-fem), its root a physical surface group: Exudyn's FFRF scene of it has sadacs'
+    system modes."""
+    meshio = pytest.importorskip("meshio")
+    skfem = pytest.importorskip("skfem")
+    axes = [np.linspace(0.0, 2.0, 11), np.linspace(-0.1, 0.1, 2), np.linspace(-0.01, 0.01, 2)]
+    m = skfem.MeshTet.init_tensor(*axes)
+    points, cells = m.p.T.copy(), m.t.T.copy()
+    a, b, c, d = (points[cells[:, i]] for i in range(4))
+    left = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) < 0.0
+    cells[left] = cells[left][:, [0, 2, 1, 3]]
+    mesh = skfem.MeshTet1(points.T, cells.T)
+    bf = mesh.facets[:, mesh.boundary_facets()]
+    root_faces = bf[:, np.all(points[bf, 0] == 0.0, axis=0)].T
+    mio = meshio.Mesh(points, [("triangle", root_faces), ("tetra", cells)],
+                      cell_data={"gmsh:physical": [np.full(len(root_faces), 1), np.full(len(cells), 2)],
+                                 "gmsh:geometrical": [np.full(len(root_faces), 1), np.full(len(cells), 1)]},
+                      field_data={"root": np.array([1, 2]), "plate": np.array([2, 3])})
+    meshio.write(tmp_path / "plate.msh", mio, file_format="gmsh22", binary=False)
+    plate = textwrap.dedent("""\
+        [components.plate]
+        shape = "mesh"
+        file = "plate.msh"
+        material = "aluminium"
+        fixed_interface_modes = 8
+        interfaces.root = { group = "root" }
+        sensors.tip = { point = [2.0, 0.0, 0.0] }
+        sensors.mid = { point = [1.0, 0.0, 0.0] }
+        """)
+    sc = load_scenario(_scene(tmp_path, plate), variant="ci")
+    system = build_system(sc)
+    p = system.comps[sc.body_index("panel")]
+    assert p.mass == pytest.approx(2 * 0.2 * 0.02 * 2700, rel=1e-12)
+    assert np.allclose(p.interface_points[0], [0.0, 0.0, 0.0], atol=1e-12)
+    sm = system_modes(merge(system, None, springs=True), system)
+    lm = linearized_frequencies(system)
+    rel = np.abs(lm.flexible_hz[:8] / sm.hz[:8] - 1.0)
+    assert rel.max() < 1e-6, (lm.flexible_hz[:8], sm.hz[:8])

@@ -459,15 +459,28 @@ class Simulator:
             u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
             u_rb = u_ctrl
             if passive:
-                # flexible part of the spring/damper torques, held, to the RB
-                u_rb = u_ctrl.copy()
-                u_rb[:nf] += -self.k_axis * y[:nf] - self.c_axis * yd[:nf]
+                # flexible part of the spring/damper torques to the RB, at the RK stage times: the
+                # flexible angle extrapolated linearly from t_k (y + tau y_dot), so that the torque
+                # and the energy exchanged with the FB are second order in the step (a held
+                # -k y(t_k) lags by h/2: measured 2.1 % energy loss in 1000 s at h = 10 ms, first
+                # order); the damper part is held
+                y_f, yd_f = y[:nf].copy(), yd[:nf].copy()
+                # (its residual part D u_prev is held: extrapolating it with u_dot = -k theta_dot
+                # would close the loop -k D explicitly, unstable where k D ~ 1, e.g. spin-up-beam's
+                # 1e6 N m/rad servo on 1e-6 rad/(N m) of residual flexibility)
                 sp_a = self._spring_rigid(q, v)
+
+                def u_stage(t0):
+                    """(3, n_in): u_ctrl plus the flexible spring/damper torques at t_k + t0 + (0, hs/2, hs)."""
+                    tau = t0 + np.array([0.0, 0.5 * hs, hs])[:, None]
+                    U = np.broadcast_to(u_ctrl, (3, len(u_ctrl))).copy()
+                    U[:, :nf] += -self.k_axis * (y_f + tau * yd_f) - self.c_axis * yd_f
+                    return U
             if not seg_ends[k]:
                 Uk = U3[k - k0]
                 hs = h / nsub
                 for j in range(nsub):
-                    q, v = rb_step(q, v, Uk[j] + u_rb, hs)
+                    q, v = rb_step(q, v, Uk[j] + (u_stage(j * hs) if passive else u_rb), hs)
                 self.counters["rhs_evals"] += 4 * nsub
                 if fb is not None:
                     u_a = Uk[0, 0] + u_ctrl
@@ -488,7 +501,7 @@ class Simulator:
                     for j in range(nsub):
                         a_j = a + j * hs
                         T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
-                        q, v = rb_step(q, v, self.u_open(T) + u_rb, hs)
+                        q, v = rb_step(q, v, self.u_open(T) + (u_stage(a_j - times[k]) if passive else u_rb), hs)
                     self.counters["rhs_evals"] += 4 * nsub
                     if fb is not None:
                         u_a = self.u_open(np.array([a]))[0] + u_ctrl

@@ -72,10 +72,16 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     physical system modes when K has springs); ``"all"``: every free axis (the FB of the time
     loop, whose rigid solver integrates all gimbal angles). A zero eigenvalue left in the
     complement is a mechanism and is refused."""
-    M, K = merged.M, merged.K
+    # equilibrated coordinates x = x' / sqrt(diag M): the merged coordinates mix metres and
+    # radians (and kg with kg m^2), whose scales part as the square of the structure's size; in
+    # the balanced basis the eigensolution keeps its accuracy at any size (hub-plate scaled to
+    # 10 mm: frequencies 3e-5 off without it)
+    dsc = 1.0 / np.sqrt(np.maximum(np.diag(merged.M), 1e-300))
+    M = merged.M * np.outer(dsc, dsc)
+    K = merged.K * np.outer(dsc, dsc)
     cols = _rigid_columns(merged, system, remove)
     n_r = len(cols)
-    MR = M @ merged.rigid_basis[:, cols]
+    MR = M @ (merged.rigid_basis[:, cols] / dsc[:, None])
     Q, _ = np.linalg.qr(MR, mode="complete")
     Z = Q[:, n_r:]
     Kz = Z.T @ K @ Z
@@ -84,7 +90,8 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     Mz = 0.5 * (Mz + Mz.T)
     n = Kz.shape[0]
     if n == 0:
-        return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z, (np.zeros((0, 0)), False), True)
+        return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z * dsc[:, None],
+                           (np.zeros((0, 0)), False), True)
     complete = True
     if subset and count is None and cutoff_hz is not None:
         hi = (2 * np.pi * cutoff_hz * 1.5) ** 2 + 1.0
@@ -112,6 +119,8 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
                         "rigid motions (a mechanism)") from None
     S = Z @ V
     S = S / np.sqrt(np.einsum("ij,ij->j", S, M @ S))
+    S = S * dsc[:, None]                       # back to the merged coordinates
+    Z = Z * dsc[:, None]                       # Z^T K Z and Z^T M R are unchanged by the scaling
     omega = np.sqrt(np.maximum(lam, 0.0))
     if count is not None:
         retained = min(count, len(omega))

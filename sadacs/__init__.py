@@ -142,6 +142,9 @@ def run(sc, cache_dir=None, progress=None, **kw):
     df = res.to_frame()
     df.attrs["counters"] = dict(res.counters)
     df.attrs["updates"] = list(res.updates)
+    df.attrs["warnings"] = list(res.warnings)
+    for w in res.warnings:
+        warnings.warn(f"{sc.name}: {w}", RuntimeWarning, stacklevel=2)
     df.attrs["sampled_loop"] = check.to_dict() if check is not None else None
     return df
 

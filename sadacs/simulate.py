@@ -93,12 +93,15 @@ def initial_state(system: System) -> tuple[np.ndarray, np.ndarray]:
 class SimulationResult:
     """t : (n,) s. columns : names (``<channel>.<component>``). data : (n, ncols).
     counters : steps, rhs_evals, merges, eigensolutions, mode_updates, mode_cache_hits,
-    reductions, reduction_cache_hits, setup_s, loop_s. updates : one dict per mode update."""
+    reductions, reduction_cache_hits, setup_s, loop_s, envelope (the run's validity
+    indicators: ``rate_ratio``, ``flex_rotation_rad``; see :meth:`Simulator.envelope_warnings`).
+    updates : one dict per mode update. warnings : the run left the validity envelope (text)."""
     t: np.ndarray
     columns: list[str]
     data: np.ndarray
     counters: dict = field(default_factory=dict)
     updates: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
 
     def to_frame(self):
         import pandas as pd
@@ -145,6 +148,24 @@ LOCK_MEASURE = 0.05
 DEFLECTION_LIMIT = 0.1
 #: explicit RK4 is stable for omega h < 2.78 (on the imaginary axis)
 RK4_LIMIT = 2.78
+#: a scene without external loads (gimbal torques, springs and gimbal controllers are internal)
+#: conserves the rigid tree's linear and angular momentum; a drift beyond this fraction of the
+#: momentum scale (the larger of |p0|, |H0| and sqrt(2 KE_max m) / sqrt(2 KE_max I)) stops the
+#: run. RK4 keeps it to ~1e-11 (sadacs.rigid), so 1e-6 is a failed integration, not rounding
+MOMENTUM_TOL = 1e-6
+#: the momentum is checked every this many samples (and at the last)
+MOMENTUM_EVERY = 16
+#: validity envelope (warnings, not failures): the method has no geometric stiffening or
+#: centrifugal softening, so its error grows with the angular rate of a flexible body over its
+#: first flexible frequency. Calibrated on the spin-up beam (ci, spin rate W = 1..8 rad/s against
+#: the geometrically exact beam; comparisons/stress, reports/stress.md): flexible-part error of
+#: the tip 0.021 (W = 1, ratio 0.058; a rate-independent floor of the ci mesh), 0.028 (ratio
+#: 0.231), 0.0503 (0.347), 0.0835 (0.462): it passes 5 % at a ratio of 0.346. The warning starts
+#: a little before, at 0.3 (error ~4 %)
+ENVELOPE_RATE_RATIO = 0.3
+#: flexible rotations (rad) of a gimbal angle beyond which the small-rotation (linear) flexible
+#: model loses accuracy at the percent level (theta^2 / 6 > 0.2 %)
+ENVELOPE_FLEX_ROTATION = 0.1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -436,6 +457,10 @@ class Simulator:
             return rb.step_rk4(self.packed, q, v, hs, taus)
 
         watch = self._monitor_plan()
+        mom = self._momentum_plan()
+        P_env = self._envelope_plan() if fb is not None else None
+        rate_max, flexrot_max = 0.0, 0.0
+        w1_min = float(fb.omega[0]) if fb is not None and fb.r else np.inf
 
         def failed(k_good, t, where, cause):
             part = SimulationResult(times[:k_good + 1], list(self.columns), out[:k_good + 1].copy(),
@@ -452,8 +477,16 @@ class Simulator:
                 yd = fb.Cm @ etad
             self._record(out[k], q, v, y, yd)
             bad = self._monitor(watch, q, y)
+            if bad is None and mom is not None and (k % MOMENTUM_EVERY == 0 or k == N):
+                bad = self._momentum_check(mom, q, v)
             if bad is not None:
                 raise failed(k, times[k], *bad)
+            if P_env is not None:
+                spd = float(np.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
+                if nf:
+                    spd += float((P_env @ np.abs(v[6:])).max())
+                    flexrot_max = max(flexrot_max, float(np.abs(y[:nf]).max()))
+                rate_max = max(rate_max, spd)
             if k == N:
                 break
             u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
@@ -536,6 +569,8 @@ class Simulator:
                                  "angle_change_deg": float(np.degrees(dev[i_max]))})
                     updates.append(info)
                     fb = new
+                    if fb.r:
+                        w1_min = min(w1_min, float(fb.omega[0]))
                     eta, etad = eta_new, etad_new
                     eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
                     merge_free = free_now.copy()
@@ -543,7 +578,88 @@ class Simulator:
             bar.close()
         self.counters["loop_s"] = time.perf_counter() - t_start
         self.final_state = {"q": q, "v": v, "eta": eta, "etad": etad, "fb": fb}
-        return SimulationResult(times, list(self.columns), out, dict(self.counters), updates)
+        env = None
+        if P_env is not None:
+            env = {"max_body_rate": rate_max, "first_flexible_hz": w1_min / (2 * np.pi),
+                   "rate_ratio": rate_max / w1_min if np.isfinite(w1_min) else 0.0,
+                   "flex_rotation_rad": flexrot_max}
+        counters = dict(self.counters)
+        counters["envelope"] = env
+        return SimulationResult(times, list(self.columns), out, counters, updates,
+                                self.envelope_warnings(env))
+
+    # -- validity envelope: where the method's approximations hold ----------------------------------
+    def _envelope_plan(self) -> np.ndarray:
+        """(n_flexible_bodies, n_free) 0/1: the free axes between the root and each flexible body,
+        so that |w_root| + P |theta_dot| bounds each flexible body's angular speed."""
+        s = self.system
+        rows = []
+        for b, c in enumerate(s.comps):
+            if c.rigid:
+                continue
+            row = np.zeros(s.n_free)
+            cur = b
+            while s.hinge_of[cur] >= 0:
+                hd = s.hinges[s.hinge_of[cur]]
+                row[hd.free_index[hd.free]] = 1.0
+                cur = hd.p_body
+            rows.append(row)
+        return np.array(rows).reshape(-1, s.n_free)
+
+    @staticmethod
+    def envelope_warnings(env: dict | None) -> list[str]:
+        """The run's validity warnings, with the numbers: a flexible body turning at a rate
+        comparable to its first flexible frequency (the method has no geometric stiffening: its
+        error grows as the square of the ratio, passing 5 % near :data:`ENVELOPE_RATE_RATIO` on
+        the spin-up beam), and flexible gimbal rotations beyond the small-rotation model
+        (:data:`ENVELOPE_FLEX_ROTATION`)."""
+        if not env:
+            return []
+        out = []
+        if env["rate_ratio"] > ENVELOPE_RATE_RATIO:
+            out.append(f"a flexible body turned at up to {env['max_body_rate']:.4g} rad/s, "
+                       f"{env['rate_ratio']:.3g} x its first flexible frequency "
+                       f"({2 * np.pi * env['first_flexible_hz']:.4g} rad/s): beyond the method's envelope "
+                       f"(ratio {ENVELOPE_RATE_RATIO:g}), where the missing geometric stiffening makes its "
+                       f"flexible-part error pass ~5 % (spin-up beam); expect errors growing as the ratio "
+                       f"squared")
+        if env["flex_rotation_rad"] > ENVELOPE_FLEX_ROTATION:
+            out.append(f"flexible gimbal rotations reached {env['flex_rotation_rad']:.3g} rad, beyond the "
+                       f"small-rotation flexible model's {ENVELOPE_FLEX_ROTATION:g} rad")
+        return out
+
+    # -- momentum: conserved when no external load acts -----------------------------------------------
+    def _momentum_plan(self):
+        """None unless the scene conserves the rigid tree's momentum (only gimbal torques, springs,
+        dampers and gimbal controllers: internal); else the initial momentum and the scales."""
+        sc = self.sc
+        if any(ld.kind != "gimbal_torque" for ld in sc.loads) or \
+                any(c.kind not in ("gimbal_pd",) for c in sc.controllers):
+            return None
+        ke, p, L = self._momentum(self.q0, self.v0)
+        M = rb.mass_matrix(self.packed, self.q0)
+        return {"H0": L, "p0": p, "mass": float(M[0, 0]),
+                "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke}
+
+    def _momentum(self, q, v):
+        """(kinetic energy, linear momentum, angular momentum about the N origin), N components."""
+        _, e = rb._energy_momentum(self.packed, q, v)
+        R = quat_to_matrix(q[3:7])
+        p = R @ e[5:8]
+        return float(e[0]), p, R @ e[2:5] + np.cross(q[:3], p)
+
+    def _momentum_check(self, mom, q, v):
+        ke, p, L = self._momentum(q, v)
+        mom["ke_max"] = max(mom["ke_max"], ke)
+        for label, now, ref, m in (("angular", L, mom["H0"], mom["inertia"]),
+                                   ("linear", p, mom["p0"], mom["mass"])):
+            scale = max(float(np.linalg.norm(ref)), float(np.sqrt(2.0 * mom["ke_max"] * m)), 1e-300)
+            drift = float(np.linalg.norm(now - ref)) / scale
+            if drift > MOMENTUM_TOL:
+                return ("rigid tree", f"{label} momentum drifted by {drift:.3g} of its scale in a scene "
+                        f"without external loads, which conserves it (tolerance {MOMENTUM_TOL:g}): the rigid "
+                        f"integration failed. " + self._divergence_hint())
+        return None
 
     # -- run-time monitor: stop where the physics is left -------------------------------------------
     def _monitor_plan(self):

@@ -67,3 +67,43 @@ def test_truncation_hides_nothing_when_every_mode_runs_unstable(tmp_path):
     # that truncation hides the instability; not done yet)
     ok = Simulator(load_scenario(CLS, ["solver.step=0.01"], "ci")).run(progress=False)
     assert ok.t[-1] == pytest.approx(sc.solver.duration)
+
+
+def test_momentum_monitor_catches_a_rigid_integration_that_leaks(monkeypatch):
+    """hub-plate has only a gimbal torque (internal): the rigid tree's momentum is conserved, so
+    an integrator that leaks angular momentum (here: a mutant RB step that adds 1e-7 rad/s to the
+    root rate per step) is stopped, naming momentum; the real one runs through."""
+    import sadacs.simulate as simmod
+    sc = load_scenario("comparisons/scenarios/hub-plate.toml", variant="ci")
+    res = Simulator(sc).run(progress=False)           # the real integrator: no stop
+    assert res.counters["steps"] > 0
+    real = simmod.rb.step_rk4
+
+    def leaky(*a, **k):
+        q, v = real(*a, **k)
+        v = v.copy()
+        v[5] += 1e-7
+        return q, v
+
+    monkeypatch.setattr(simmod.rb, "step_rk4", leaky)
+    with pytest.raises(SimulationFailed, match="angular momentum drifted") as e:
+        Simulator(sc).run(progress=False)
+    assert e.value.where == "rigid tree" and e.value.time < sc.solver.duration
+
+
+def test_monitor_warns_outside_the_envelope_and_not_inside():
+    """The spin-up beam at W = 8 rad/s (flexible-part error 8.4 % against the geometrically exact
+    beam) turns its beam beyond the rate its first flexible frequency allows: a warning with the
+    numbers; at W = 4 (2.8 %) and on paper-tree-slew the monitor stays silent."""
+    from sadacs.simulate import ENVELOPE_RATE_RATIO
+    spin = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
+                         overrides=["controllers.spin.command.rate=8.0"])
+    r = Simulator(spin).run(progress=False)
+    env = r.counters["envelope"]
+    assert env["rate_ratio"] > ENVELOPE_RATE_RATIO
+    assert any("first flexible frequency" in w for w in r.warnings)
+    w4 = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
+                       overrides=["controllers.spin.command.rate=4.0"])
+    assert Simulator(w4).run(progress=False).warnings == []
+    quiet = Simulator(load_scenario("comparisons/scenarios/paper-tree-slew.toml", variant="ci")).run(progress=False)
+    assert quiet.warnings == [] and quiet.counters["envelope"]["rate_ratio"] < 0.1 * ENVELOPE_RATE_RATIO

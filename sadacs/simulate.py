@@ -299,7 +299,10 @@ class Simulator:
         thr = np.radians(self.opts.update_threshold_deg)
         if not np.all(np.isfinite(angles)):
             raise RuntimeError(f"{self.sc.name}: non-finite gimbal angles at a mode update (the run diverged)")
-        key = tuple(np.round(np.asarray(angles).ravel() / (thr / 20)).astype(int).tolist())
+        # the merged model depends on the angles through rotations only: angles a turn apart share
+        # an entry (9 turns of a free gimbal took 545 eigensolutions without the wrap)
+        wrapped = np.mod(np.asarray(angles, float).ravel() + np.pi, 2 * np.pi) - np.pi
+        key = tuple(np.round(wrapped / (thr / 20)).astype(int).tolist())
         hit = self.mode_cache.get(key)
         if hit is not None:
             self.counters["mode_cache_hits"] += 1

@@ -107,3 +107,20 @@ def test_monitor_warns_outside_the_envelope_and_not_inside():
     assert Simulator(w4).run(progress=False).warnings == []
     quiet = Simulator(load_scenario("comparisons/scenarios/paper-tree-slew.toml", variant="ci")).run(progress=False)
     assert quiet.warnings == [] and quiet.counters["envelope"]["rate_ratio"] < 0.1 * ENVELOPE_RATE_RATIO
+
+
+def test_mode_cache_wraps_angles_by_a_turn():
+    """The merged model depends on the angles through rotations only: a configuration a turn
+    away is a cache hit, not another eigensolution (9 turns cost 545 before)."""
+    sc = load_scenario("comparisons/scenarios/hub-plate.toml", variant="ci")
+    sim = Simulator(sc)
+    a = sim.system.initial_angles().copy()
+    a[0, 1] = 0.7
+    fb = sim.flexible_at(a)
+    n = sim.counters["eigensolutions"]
+    b = a.copy()
+    b[0, 1] += 2 * np.pi
+    c = a.copy()
+    c[0, 1] -= 4 * np.pi
+    assert sim.flexible_at(b) is fb and sim.flexible_at(c) is fb
+    assert sim.counters["eigensolutions"] == n

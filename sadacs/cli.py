@@ -203,13 +203,15 @@ def cmd_simulate(args) -> int:
         print(f"{sc.name}: INCOMPLETE run: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
         return 3
     res.write(out)
+    for w in res.warnings:
+        print(f"warning: {sc.name}: {w}", file=sys.stderr)
     c = res.counters
     if not args.quiet:
         print(f"{sc.name}: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
               f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
     if log is not None:
-        _write_json(log, {"complete": True, "counters": c, "updates": res.updates,
+        _write_json(log, {"complete": True, "counters": c, "updates": res.updates, "warnings": res.warnings,
                           "sampled_loop": stability.to_dict() if stability else None})
     return 0
 
@@ -241,22 +243,99 @@ def cmd_linearize(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .simulate import write_table
-    from .sweep import parse_vary, sweep
+    """``sadacs sweep``: the table of every point to ``-o OUT`` (.csv or .parquet) or stdout.
 
-    vary = parse_vary(args.vary)
-    if not vary:
-        raise SystemExit("sweep: give at least one --vary KEY=[v1, v2, ...]")
-    if args.output:
-        checked_output(args.output, (".csv", ".parquet"), args.file, args.force)
-    df = sweep(args.file, vary, args.overrides, args.variant, workers=args.workers,
-               scheduler=args.scheduler, cache_dir=cache_arg(args), progress=not args.quiet)
-    if args.output:
-        write_table(df, Path(args.output))
-        print(f"sweep: {len(df)} runs -> {args.output}", file=sys.stderr)
-    else:
-        print(df.to_csv(index=False, float_format="%.6g"), end="")
-    return 0
+    Every finished point goes at once to a journal (``sadacs.sweep``, module doc): with ``-o OUT``
+    at ``OUT.journal.jsonl`` (or ``--journal PATH``); without ``-o`` only if ``--journal PATH`` is
+    given (stdout mode is otherwise not resumable). Rerunning the same command resumes: the points
+    in the journal (ok or failed: a failed point is a result) are not rerun, and the complete
+    table is written in the original point order; the journal is then deleted. An existing
+    ``OUT`` is refused unless ``--force`` or a journal of this sweep is next to it (an output left
+    partial by an interruption). ``--force`` overwrites ``OUT`` and discards the journal. A
+    journal of other scenario content or another variant is refused (exit code 2) unless
+    ``--force``.
+
+    Exit codes: 0 complete; 2 refused (a bad point, an existing output, a foreign journal);
+    130 interrupted by SIGINT (Ctrl-C): no point is launched after it, the finished ones are kept
+    in the journal and written to ``OUT`` (or printed, stdout mode) as a partial table, and stderr
+    says how many of how many finished and how to resume.
+    """
+    import signal
+    import threading
+
+    from .sweep import Sweep, default_journal, parse_vary
+
+    def say(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    def finish(s) -> int:
+        """Write (or print) the table of the finished points of sweep ``s``; 0 if complete (the
+        journal is then deleted), else 130 (partial; how to resume on stderr)."""
+        from .simulate import write_table
+        df = s.table()
+        complete = s.done == s.total
+        if args.output and len(df):
+            write_table(df, Path(args.output))
+        elif not args.output:
+            print(df.to_csv(index=False, float_format="%.6g") if len(df) else "", end="", flush=True)
+        if complete:
+            s.close(remove_journal=True)
+            runs = f"{len(df)} runs" + (f" ({s.resumed} from the journal, {s.ran} run now)" if s.resumed else "")
+            say(f"sweep: {runs} -> {args.output or 'stdout'}")
+            return 0
+        where = (f" -> {args.output} (partial)" if args.output and len(df) else
+                 f"; nothing written to {args.output}" if args.output else " (partial table on stdout)")
+        how = (f"; rerun the same command to resume (journal {s.journal.path})" if s.journal is not None
+               else "; not resumable: give -o OUT or --journal PATH to keep a journal")
+        say(f"sweep: interrupted: {s.done} of {s.total} points finished{where}{how}")
+        return 130
+
+    # Ctrl-C raises KeyboardInterrupt once; later ones are ignored, so that the table of the
+    # finished points is written whole
+    armed = [True]
+
+    def on_sigint(signum, frame):
+        if armed[0]:
+            armed[0] = False
+            raise KeyboardInterrupt
+
+    previous = None
+    if threading.current_thread() is threading.main_thread() and callable(signal.getsignal(signal.SIGINT)):
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    s = None
+    try:
+        try:
+            vary = parse_vary(args.vary)
+            if not vary:
+                raise SystemExit("sweep: give at least one --vary KEY=[v1, v2, ...]")
+            journal = Path(args.journal) if args.journal else (default_journal(args.output) if args.output else None)
+            if journal is not None:
+                for other, what in ((args.output, "the output"), (args.file, "the scenario file")):
+                    if other and journal.resolve() == Path(other).resolve():
+                        raise ValueError(f"--journal {journal}: is {what}; give another path")
+            if args.output:
+                # an output next to a journal is a partial table of this sweep: resuming rewrites it
+                resuming = journal is not None and journal.exists() and Path(args.output).exists()
+                checked_output(args.output, (".csv", ".parquet"), args.file, args.force or resuming)
+            s = Sweep(args.file, vary, args.overrides, args.variant, journal=journal, force=args.force, log=say)
+        except KeyboardInterrupt:
+            say("sweep: interrupted before any point ran")
+            return 130
+        try:
+            s.run(workers=args.workers, scheduler=args.scheduler, cache_dir=cache_arg(args),
+                  progress=not args.quiet)
+        except KeyboardInterrupt:
+            pass
+        try:
+            armed[0] = False
+            return finish(s)
+        except KeyboardInterrupt:       # raised once only, in the instant before disarming
+            return finish(s)
+    finally:
+        if s is not None:
+            s.close()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def build_parser():
@@ -287,12 +366,21 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_linearize)
 
-    p = sub.add_parser("sweep", help="a parameter study over scenario variants (locally or on Dask)")
+    p = sub.add_parser("sweep", help="a parameter study over scenario variants (locally or on Dask)",
+                       description="A parameter study: the Cartesian product of the --vary keys. Each finished point "
+                                   "is journalled at once (OUT.journal.jsonl or --journal); rerunning the same "
+                                   "command resumes, running only the missing points (failed points are results, "
+                                   "kept). Ctrl-C stops launching points, writes the finished ones to OUT "
+                                   "(partial) and exits 130.")
     add_common(p)
     p.add_argument("--vary", action="append", default=[], metavar="KEY=[v1,v2,...]",
                    help="a key and its values (TOML array); repeatable: the Cartesian product is run")
     p.add_argument("-o", "--output", default=None, help="table of results (.csv or .parquet); default stdout")
-    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing output file and discard its journal (start over)")
+    p.add_argument("--journal", default=None, metavar="PATH",
+                   help="journal of finished points (JSON Lines; resumed when rerun); default OUT.journal.jsonl "
+                        "next to -o OUT, none in stdout mode unless given")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: sequential)")
     p.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
     p.add_argument("-q", "--quiet", action="store_true")

@@ -39,3 +39,231 @@ def test_sweep_on_a_dask_cluster_bound_to_loopback_equals_the_local_sweep():
     assert remote[col].tolist() == pytest.approx(local[col].tolist(), rel=1e-12)
     # twice the torque, nearly twice the angle (the configuration-dependent inertia: 2e-5 off)
     assert remote[col].iloc[1] == pytest.approx(2 * remote[col].iloc[0], rel=1e-4)
+
+
+# --- sweeps that lose nothing: the journal, SIGINT, resume ---------------------------------
+
+import json  # noqa: E402
+import os  # noqa: E402
+import shutil  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pandas as pd  # noqa: E402
+
+from sadacs.sweep import JOURNAL_FORMAT, JournalMismatch, Sweep, default_journal  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = ["solver.duration=0.05"]                                          # ~0.02 s a point
+SLOW = ["solver.duration=0.5", "solver.step=2e-4", "reference.step=2e-4"]  # ~0.7 s a point
+VARY4 = "loads.0.profile.peak=[10.0, 20.0, 30.0, 40.0]"
+TIMING = ("setup_s", "loop_s")
+
+
+def _cmd(out, *extra, overrides=SLOW, vary=(VARY4,)):
+    cmd = [sys.executable, "-m", "sadacs.cli", "sweep", str(HUB_PLATE), "--variant", "ci", "-q"]
+    for o in overrides:
+        cmd += ["--set", o]
+    for v in vary:
+        cmd += ["--vary", v]
+    return cmd + ["-o", str(out), *extra]
+
+
+def _env():
+    return dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def _points_in(journal: Path) -> list[dict]:
+    """The point lines of a journal (whole lines only: a torn last one is not a point)."""
+    raw = journal.read_bytes()
+    lines = raw.split(b"\n")[:-1]               # the part after the last newline is torn or empty
+    return [json.loads(ln) for ln in lines[1:] if ln.strip()]
+
+
+def _interrupt_after(cmd, journal: Path, sig, n=1, timeout=180):
+    """Start the CLI, send ``sig`` once the journal holds ``n`` points; (returncode, stderr)."""
+    p = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    try:
+        while p.poll() is None and time.monotonic() - t0 < timeout:
+            if journal.exists() and len(_points_in(journal)) >= n:
+                p.send_signal(sig)
+                break
+            time.sleep(0.02)
+        _, err = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return p.returncode, err
+
+
+def _run(cmd):
+    r = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    return r.returncode, r.stderr
+
+
+def _same_table(a: pd.DataFrame, b: pd.DataFrame):
+    assert list(a.columns) == list(b.columns) and len(a) == len(b)
+    for c in a.columns:
+        if c in TIMING:
+            continue
+        if pd.api.types.is_float_dtype(a[c]):
+            assert a[c].tolist() == pytest.approx(b[c].tolist(), rel=1e-10, abs=1e-300), c
+        else:
+            assert a[c].tolist() == b[c].tolist(), c
+
+
+def test_a_sweep_killed_by_sigkill_resumes_with_only_the_missing_points(tmp_path):
+    out = tmp_path / "out.csv"
+    journal = default_journal(out)
+    assert journal == tmp_path / "out.csv.journal.jsonl"
+    rc, err = _interrupt_after(_cmd(out), journal, signal.SIGKILL)
+    assert rc == -signal.SIGKILL, err
+    assert not out.exists()                     # killed: no table, but the journal keeps the points
+    done = _points_in(journal)
+    k = len(done)
+    assert 1 <= k < 4, "the sweep finished before it could be killed: make the points slower"
+    head = json.loads(journal.read_text().splitlines()[0])
+    assert head["format"] == JOURNAL_FORMAT and head["variant"] == "ci" and head["points"] == 4
+    assert all(e["row"]["status"] == "ok" and e["of"] == 4 and len(e["digest"]) == 64 for e in done)
+    assert [e["index"] for e in done] == list(range(k))
+
+    rc, err = _run(_cmd(out))
+    assert rc == 0, err
+    assert f"{k} of 4 points already done" in err and f"running the other {4 - k}" in err
+    assert f"4 runs ({k} from the journal, {4 - k} run now)" in err
+    assert not journal.exists()                 # complete: the journal is gone
+
+    clean = tmp_path / "clean.csv"
+    from sadacs.simulate import write_table
+    write_table(sweep(HUB_PLATE, parse_vary([VARY4]), SLOW, "ci", progress=False), clean)
+    resumed, ref = pd.read_csv(out), pd.read_csv(clean)
+    assert resumed["loads.0.profile.peak"].tolist() == [10.0, 20.0, 30.0, 40.0]   # the point order
+    _same_table(resumed, ref)
+
+
+def test_sigint_writes_the_finished_points_exits_130_and_the_rerun_completes(tmp_path):
+    out = tmp_path / "out.csv"
+    journal = default_journal(out)
+    rc, err = _interrupt_after(_cmd(out), journal, signal.SIGINT)
+    assert rc == 130, err
+    assert "Traceback" not in err
+    k = len(_points_in(journal))
+    assert 1 <= k < 4
+    assert f"interrupted: {k} of 4 points finished" in err and "rerun the same command to resume" in err
+    partial = pd.read_csv(out)
+    assert len(partial) == k and set(partial["status"]) == {"ok"}
+    assert partial["loads.0.profile.peak"].tolist() == [10.0, 20.0, 30.0, 40.0][:k]
+    # the partial output next to its journal is rewritten by the resumed run (no --force needed)
+    rc, err = _run(_cmd(out))
+    assert rc == 0, err
+    assert f"{k} of 4 points already done" in err
+    full = pd.read_csv(out)
+    assert len(full) == 4 and set(full["status"]) == {"ok"}
+    _same_table(full.iloc[:k].reset_index(drop=True), partial)
+    assert not journal.exists()
+
+
+def test_sigint_on_local_dask_workers_stops_cleanly(tmp_path):
+    pytest.importorskip("distributed")
+    out = tmp_path / "out.csv"
+    journal = default_journal(out)
+    rc, err = _interrupt_after(_cmd(out, "--workers", "2", vary=(VARY4, "solver.residual=[true, false]")),
+                               journal, signal.SIGINT)
+    assert rc == 130, err
+    assert "Traceback" not in err
+    k = len(_points_in(journal))
+    assert 1 <= k < 8 and f"interrupted: {k} of 8 points finished" in err
+    assert len(pd.read_csv(out)) == k
+
+
+def test_a_journal_of_other_scenario_content_or_variant_is_refused_unless_force(tmp_path, capsys):
+    sc = tmp_path / "hp.toml"
+    shutil.copy(HUB_PLATE, sc)
+    journal = tmp_path / "j.jsonl"
+    vary = parse_vary(["loads.0.profile.peak=[10.0, 20.0]"])
+    first = sweep(sc, vary, FAST, "ci", progress=False, journal=journal)
+    assert len(_points_in(journal)) == 2        # the library call leaves its journal in place
+    with pytest.raises(JournalMismatch, match="variant 'ci'"):
+        Sweep(sc, vary, FAST, None, journal=journal)
+    sc.write_text(sc.read_text() + "\n# edited\n")
+    with pytest.raises(JournalMismatch, match="other content of the scenario file.*--force"):
+        Sweep(sc, vary, FAST, "ci", journal=journal)
+    # the CLI: exit code 2 and the message, before any run; the journal untouched
+    from sadacs.cli import main
+    out = tmp_path / "o.csv"
+    argv = ["sweep", str(sc), "--variant", "ci", "--set", FAST[0], "--vary", "loads.0.profile.peak=[10.0, 20.0]",
+            "-o", str(out), "--journal", str(journal), "-q"]
+    assert main(argv) == 2
+    assert "does not belong to this sweep" in capsys.readouterr().err
+    assert not out.exists() and len(_points_in(journal)) == 2
+    # --force discards it and runs everything
+    assert main(argv + ["--force"]) == 0
+    err = capsys.readouterr().err
+    assert "discarded the journal" in err and "2 runs -> " in err and not journal.exists()
+    again = pd.read_csv(out)
+    assert len(again) == len(first) == 2
+    col = "hinge.shoulder.angle2.final"
+    assert again[col].tolist() == pytest.approx(first[col].tolist(), rel=1e-10)
+    # a file that is no journal is never touched, even with --force
+    journal.write_text("precious,data\n1,2\n")
+    assert main(argv + ["--force"]) == 2
+    assert "not a sadacs sweep journal" in capsys.readouterr().err
+    assert journal.read_text() == "precious,data\n1,2\n"
+
+
+def test_resume_keeps_failed_points_ignores_foreign_ones_and_drops_a_torn_line(tmp_path, capsys):
+    journal = tmp_path / "j.jsonl"
+    msgs = []
+    df = sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[10.0, 1e9]"]), FAST, "ci", progress=False,
+               journal=journal)
+    assert df["status"].iloc[0] == "ok" and df["status"].iloc[1].startswith("failed:")
+    with open(journal, "ab") as f:              # a SIGKILL during the write of a line
+        f.write(b'{"index": 2, "of": 3, "digest"')
+    # a diverged point is a result: not rerun; a point of another --vary is ignored
+    s = Sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[1e9, 30.0]"]), FAST, "ci", journal=journal,
+              log=msgs.append)
+    try:
+        assert s.resumed == 1 and s.pending == [1]
+        text = "\n".join(msgs)
+        assert "dropped a torn last line" in text
+        assert "1 of 2 points already done (0 ok, 1 failed, kept)" in text
+        assert "ignored 1 point(s) that are not in this sweep" in text
+        assert journal.read_bytes().endswith(b"\n")     # truncated to its last whole line
+        with pytest.raises(JournalMismatch, match="in use by another sweep"):
+            Sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[1e9, 30.0]"]), FAST, "ci", journal=journal)
+        s.run(progress=True)                    # the bar starts at the resumed points
+        assert s.ran == 1
+        bar = capsys.readouterr().err
+        assert "1/2" in bar and "0/2" not in bar
+        t = s.table()
+        assert t["loads.0.profile.peak"].tolist() == ["1000000000.0", "30.0"]
+        assert t["status"].iloc[0].startswith("failed:") and t["status"].iloc[1] == "ok"
+    finally:
+        s.close()
+    assert len(_points_in(journal)) == 3
+
+
+def test_a_sweep_on_a_dask_scheduler_journals_each_point_as_it_completes(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    journal = tmp_path / "j.jsonl"
+    vary = parse_vary(["loads.0.profile.peak=[10.0, 20.0, 30.0]"])
+    local = sweep(HUB_PLATE, vary, FAST, "ci", progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        remote = sweep(HUB_PLATE, vary, FAST, "ci", scheduler=cluster.scheduler_address, progress=False,
+                       journal=journal)
+    assert sorted(e["index"] for e in _points_in(journal)) == [0, 1, 2]
+    _same_table(remote, local)
+    # everything journalled: a rerun needs no scheduler at all
+    s = Sweep(HUB_PLATE, vary, FAST, "ci", journal=journal)
+    try:
+        assert s.resumed == 3 and s.pending == []
+        s.run(scheduler="tcp://127.0.0.1:1", progress=False)
+        _same_table(s.table(), local)
+    finally:
+        s.close()

@@ -155,6 +155,10 @@ RK4_LIMIT = 2.78
 MOMENTUM_TOL = 1e-6
 #: the momentum is checked every this many samples (and at the last)
 MOMENTUM_EVERY = 16
+#: a passive scene's rigid energy may exceed its initial value by at most this fraction (the
+#: exchange with the flexible modes: their energy is ~1e-3 of it in the library; RK4 keeps the
+#: rigid tree's own to ~1e-11)
+ENERGY_GROWTH = 0.05
 #: validity envelope (warnings, not failures): the method has no geometric stiffening or
 #: centrifugal softening, so its error grows with the angular rate of a flexible body over its
 #: first flexible frequency. Calibrated on the spin-up beam (ci, spin rate W = 1..8 rad/s against
@@ -639,10 +643,12 @@ class Simulator:
         if any(ld.kind != "gimbal_torque" for ld in sc.loads) or \
                 any(c.kind not in ("gimbal_pd",) for c in sc.controllers):
             return None
+        passive = not sc.loads and not sc.controllers
         ke, p, L = self._momentum(self.q0, self.v0)
         M = rb.mass_matrix(self.packed, self.q0)
         return {"H0": L, "p0": p, "mass": float(M[0, 0]),
-                "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke}
+                "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke,
+                "E0": rb.energy(self.packed, self.q0, self.v0) if passive else None}
 
     def _momentum(self, q, v):
         """(kinetic energy, linear momentum, angular momentum about the N origin), N components."""
@@ -654,6 +660,14 @@ class Simulator:
     def _momentum_check(self, mom, q, v):
         ke, p, L = self._momentum(q, v)
         mom["ke_max"] = max(mom["ke_max"], ke)
+        if mom["E0"] is not None:
+            # a passive scene (no load, no controller) cannot gain energy: springs keep it, dampers
+            # and the exchange with the flexible modes (at most their own energy) lower it
+            E = rb.energy(self.packed, q, v)
+            if E > mom["E0"] * (1.0 + ENERGY_GROWTH) + 1e-300:
+                return ("rigid tree", f"the rigid energy grew to {E / mom['E0']:.4g} x its initial value in a "
+                        f"passive scene (no loads, no controllers; tolerance {ENERGY_GROWTH:g}): the integration "
+                        f"is unstable. " + self._divergence_hint())
         for label, now, ref, m in (("angular", L, mom["H0"], mom["inertia"]),
                                    ("linear", p, mom["p0"], mom["mass"])):
             scale = max(float(np.linalg.norm(ref)), float(np.sqrt(2.0 * mom["ke_max"] * m)), 1e-300)

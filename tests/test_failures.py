@@ -124,3 +124,23 @@ def test_mode_cache_wraps_angles_by_a_turn():
     c[0, 1] -= 4 * np.pi
     assert sim.flexible_at(b) is fb and sim.flexible_at(c) is fb
     assert sim.counters["eigensolutions"] == n
+
+
+def test_energy_monitor_catches_an_integration_that_gains_energy(monkeypatch):
+    """A passive scene (hub-plate spinning freely, no load, no controller) cannot gain energy: a
+    mutant RB step that amplifies the velocities by 1e-3 per step is stopped, naming energy (its
+    momentum check is defeated here by the mutant keeping the direction: energy is the witness)."""
+    import sadacs.simulate as simmod
+    sc = load_scenario("comparisons/scenarios/hub-plate.toml", variant="ci", overrides=[
+        "loads=[]", "hinges.shoulder.rates=[0.0,0.5,0.0]"])
+    assert Simulator(sc).run(progress=False).counters["steps"] > 0
+    real = simmod.rb.step_rk4
+
+    def pumping(*a, **k):
+        q, v = real(*a, **k)
+        return q, v * 1.001
+
+    monkeypatch.setattr(simmod, "MOMENTUM_TOL", 1e9)          # let energy be the witness
+    monkeypatch.setattr(simmod.rb, "step_rk4", pumping)
+    with pytest.raises(SimulationFailed, match="rigid energy grew"):
+        Simulator(sc).run(progress=False)

@@ -227,15 +227,37 @@ def patch_dofs(ids: np.ndarray, dofs_per_node: int, translations_only: bool = Fa
 def patch_operator(nodes: np.ndarray, ids: np.ndarray, dofs_per_node: int, at) -> tuple[np.ndarray, np.ndarray]:
     """The rigid motion ``[u at at, theta]`` (6,) of a patch as a linear map of its nodal DOF.
 
-    Returns (F (6, k), dofs (k,)): with 3 DOF per node, or several nodes, the least-squares rigid
-    fit of the nodes' translations (:func:`fit_operator`, the definition of Exudyn's
-    ``MarkerSuperElementRigid``); a single node with 6 DOF is its own rigid motion, transported
-    to ``at``."""
+    Returns (F (6, k), dofs (k,)): with 3 DOF per node the least-squares rigid fit of the nodes'
+    translations (:func:`fit_operator`, the definition of Exudyn's ``MarkerSuperElementRigid``);
+    with 6 DOF per node the fit of translations and rotations (:func:`fit_operator6`; a single
+    node is its own rigid motion, transported to ``at``)."""
     ids = np.asarray(ids, np.int64)
     at = np.asarray(at, float)
-    if int(dofs_per_node) == 6 and len(ids) == 1:
-        return transport(at - nodes[ids[0]]), patch_dofs(ids, 6)
+    if int(dofs_per_node) == 6:
+        return fit_operator6(nodes[ids], at), patch_dofs(ids, 6)
     return fit_operator(nodes[ids], at), patch_dofs(ids, dofs_per_node, translations_only=True)
+
+
+def fit_operator6(points: np.ndarray, at) -> np.ndarray:
+    """(6, 6k) least-squares rigid fit of 6-DOF nodes ``[u_i, psi_i]`` at ``points`` (k, 3):
+    ``[u at at, theta]`` minimising ``sum |u_i - (u_c + theta x r_i)|^2 + l^2 |psi_i - theta|^2``
+    (``l``: the patch's RMS radius, 1 m for a single node, so both residuals are lengths). Exact
+    on rigid motions; one node gives its own motion; collinear nodes (a beam's) fix the rotation
+    about their line through their nodal rotations."""
+    k = points.shape[0]
+    c = points.mean(axis=0)
+    r = points - c
+    ell2 = float(np.mean(np.sum(r * r, axis=1))) or 1.0
+    G = np.zeros((6 * k, 6))
+    W = np.ones(6 * k)
+    for i in range(k):
+        G[6 * i:6 * i + 3, :3] = np.eye(3)
+        G[6 * i:6 * i + 3, 3:] = -np.array([[0, -r[i, 2], r[i, 1]], [r[i, 2], 0, -r[i, 0]], [-r[i, 1], r[i, 0], 0]])
+        G[6 * i + 3:6 * i + 6, 3:] = np.eye(3)
+        W[6 * i + 3:6 * i + 6] = ell2
+    GtW = G.T * W
+    Fc = np.linalg.solve(GtW @ G, GtW)                  # [u_c, theta] at the centroid
+    return transport(np.asarray(at, float) - c) @ Fc
 
 
 def with_lumped_masses(comp: FEComponent, masses) -> FEComponent:
@@ -253,7 +275,7 @@ def with_lumped_masses(comp: FEComponent, masses) -> FEComponent:
         return comp
     add = sp.lil_matrix((comp.n_dofs, comp.n_dofs))
     for k, lm in enumerate(masses):
-        if comp.dofs_per_node == 6 and len(lm.ids) == 1:
+        if comp.dofs_per_node == 6:
             F, dofs = patch_operator(comp.nodes, lm.ids, 6, lm.point)
         else:
             pts = comp.nodes[lm.ids]
@@ -503,7 +525,7 @@ def _imported_patch(fe_model, p, what: str, interface: bool) -> tuple[np.ndarray
             point = nodes[row].copy()
     if len(ids) == 0:
         raise ValueError(f"{what}: the patch holds no node (give a larger radius)")
-    if not (d == 6 and len(ids) == 1):
+    if d == 3:          # with 6 DOF per node the nodal rotations carry the patch's rotation
         if len(ids) < 3:
             raise ValueError(f"{what}: the patch has {len(ids)} node(s); a rigid fit of nodal translations "
                              f"needs at least 3 non-collinear nodes (give a larger radius)")

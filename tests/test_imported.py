@@ -423,3 +423,46 @@ def test_reduced_rigid_mass_is_the_fe_rigid_mass_on_thin_plates():
         for rc in build_system(sc).comps:
             for i in range(len(rc.interface_names)):
                 assert component_effective_mass(rc, i).rigid_check < 1e-12, (name, rc.name, i)
+
+
+def test_six_dof_patch_fit_is_exact_on_rigid_motions_even_for_collinear_nodes():
+    from sadacs.components import fit_operator6, rigid_modes, transport
+    rng = np.random.default_rng(3)
+    for pts in (np.array([[0.0, 0, 0], [0.02, 0, 0], [0.04, 0, 0]]), rng.standard_normal((5, 3)),
+                np.array([[1.0, 2.0, 3.0]])):
+        at = np.array([0.3, -0.1, 0.2])
+        F = fit_operator6(pts, at)
+        G = rigid_modes(pts, 6)                      # rigid motions [u0, theta] at the origin
+        assert np.allclose(F @ G, transport(at), atol=1e-12)
+    one = fit_operator6(np.array([[1.0, 2.0, 3.0]]), [1.0, 2.0, 3.0])
+    assert np.allclose(one, np.eye(6), atol=1e-14)
+
+
+def test_six_dof_spider_over_collinear_beam_nodes_clamps_them_together(beam100):
+    """interfaces.root = { point, radius } over the first two nodes of the frame strip: an RBE2 on
+    6-DOF nodes holds both, so the fixed-interface frequencies are the beam's clamped at nodes 1
+    and 2 (to 1e-9); a tip sensor over the last two nodes and a lumped mass there are accepted."""
+    folder, nodes, M, K = beam100
+    extra = f'masses = [{{ point = [{L}, 0.0, 0.0], mass = 0.3, radius = 0.025 }}]\n'
+    path = beam_scenario(folder, len(nodes), modes=6, interface="{ point = [0.0, 0.0, 0.0], radius = 0.025 }",
+                         extra=extra)
+    text = path.read_text().replace(f"sensors.tip = {{ node = {len(nodes)} }}",
+                                    f"sensors.tip = {{ point = [{L}, 0.0, 0.0], radius = 0.025 }}")
+    path.write_text(text)
+    rc = build_system(load_scenario(path), cache_dir=False).comps[0]
+    assert rc.mass == pytest.approx(RHO * A * L + 0.3, rel=1e-13)
+    ref = clamped_hz(M + sp.csr_matrix(_tip_mass_matrix(nodes, 0.3)), K, np.arange(12), 6)
+    assert np.allclose(rc.fixed_interface_hz, ref, rtol=1e-9)
+
+
+def _tip_mass_matrix(nodes, m):
+    """The lumped mass of the test above in the FE DOF: a point mass at the tip carried by the
+    6-DOF fit of the last two nodes (so the reference model gets exactly what sadacs adds)."""
+    from sadacs.components import fit_operator6, rigid_mass_matrix
+    n = len(nodes)
+    F = fit_operator6(nodes[[n - 2, n - 1]], nodes[n - 1])
+    Mp = rigid_mass_matrix(m, np.zeros(3), np.zeros((3, 3)))
+    out = np.zeros((6 * n, 6 * n))
+    d = np.r_[6 * (n - 2):6 * n]
+    out[np.ix_(d, d)] = F.T @ Mp @ F
+    return out

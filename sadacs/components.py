@@ -364,21 +364,24 @@ SYMMETRY_TOL = 1e-10
 #: zero-frequency threshold, relative to the stiffest DOF's K_ii / M_ii (an upper bound of
 #: the largest eigenvalue): ~1e4 x the rounding of assembled double-precision matrices
 ZERO_EIG_REL = 1e-12
-#: the rigid motions must be at least this much softer (eigenvalue ratio) than the first
-#: flexible mode: 1e-6, i.e. 1e-3 of its frequency
-RIGID_TO_FLEXIBLE = 1e-6
+#: largest relative residual |K G| / (|K| |G|) of the rigid motions G, entry by entry, of a
+#: free-free model: the relative precision of the data (doubles: ~1e-16; text matrices of 9
+#: significant digits: ~5e-10). A 1e3 N/m spring to ground at the root of a 2 m strip (its rigid
+#: heave then at 4 % of the first flexible frequency) leaves 3.6e-5, so the tolerance is 1e-7
+NULL_SPACE_TOL = 1e-7
 
 
 def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str) -> dict:
     """Refuse (ValueError ``where: reason``) matrices that cannot be a free-free structure:
     sizes that disagree, non-finite or unsymmetric entries, an M that is not positive definite,
     a K whose null space is not exactly the 6 rigid motions of the nodes (grounded or
-    constrained: fewer zero-frequency modes; a mechanism: more; node coordinates or DOF order
-    that do not match K: its zero modes are not the rigid motions).
+    constrained, or node coordinates or DOF order that do not match K: the rigid motions leave
+    forces, :data:`NULL_SPACE_TOL`; a mechanism: more zero-frequency modes than 6, counted at the
+    rigid motions' own rounding level).
 
     Returns what it measured: ``asymmetry_M``, ``asymmetry_K``, ``rigid_rayleigh`` (largest
     eigenvalue of K on the rigid motions, (rad/s)^2), ``lowest`` (the 8 lowest eigenvalues of
-    (K, M), (rad/s)^2)."""
+    (K, M), (rad/s)^2), ``null_space_residual``."""
     d = int(dofs_per_node)
     n = nodes.shape[0]
     if d not in (3, 6):
@@ -409,22 +412,29 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str) -> dict:
     rq = float(sla.eigvalsh(G.T @ (K @ G), G.T @ (M @ G))[-1])
     lam = _lowest_eigenvalues(K, M, 8, tau)
     out.update(rigid_rayleigh=rq, lowest=lam.tolist())
-    n_zero = int(np.sum(lam <= tau))
+    # the rigid motions in K's null space, entry by entry: |K G| against |K| |G| is the relative
+    # rounding of the matrices' data (eps for doubles, ~1e-8 for 8-digit text), O(1) where the
+    # model is grounded or its coordinates / DOF order do not match K
+    res = np.abs(K @ G)
+    scl = abs(K) @ np.abs(G)
+    rel = np.where(scl > 0, res / np.where(scl > 0, scl, 1.0), 0.0)
+    worst = np.unravel_index(int(np.argmax(rel)), rel.shape)
+    out["null_space_residual"] = float(rel[worst])
     hz = np.sqrt(np.maximum(lam, 0)) / (2 * np.pi)
+    if rel[worst] > NULL_SPACE_TOL:
+        dof, mode = int(worst[0]), int(worst[1])
+        kind = ("translation " + "xyz"[mode]) if mode < 3 else ("rotation about " + "xyz"[mode - 3])
+        raise ValueError(f"{where}.stiffness: the rigid motions of the nodes are not in K's null space: the rigid "
+                         f"{kind} leaves a force {rel[worst]:.3g} of the stiffness it meets at DOF {dof} (node "
+                         f"{dof // d}, component {dof % d + 1}) (tolerance {NULL_SPACE_TOL:g}): the model is grounded or "
+                         f"constrained (a free-free K is needed: interfaces are attached by the scenario), its "
+                         f"node coordinates or DOF order do not match K, or its entries carry fewer than ~8 "
+                         f"significant digits")
+    n_zero = int(np.sum(lam <= max(tau, 100.0 * max(rq, 0.0))))
     lows = np.round(hz[:min(len(hz), max(n_zero, 6) + 1)], 6).tolist()
     if n_zero > 6:
         raise ValueError(f"{where}.stiffness: K has {n_zero} zero-frequency modes, more than the 6 rigid "
                          f"motions: the model has a mechanism (lowest frequencies {lows} Hz)")
-    if n_zero < 6:
-        raise ValueError(f"{where}.stiffness: K has only {n_zero} zero-frequency modes, not the 6 rigid "
-                         f"motions: the model is grounded or constrained (lowest frequencies {lows} Hz); "
-                         f"a free-free K is needed (interfaces are attached by the scenario, not by "
-                         f"constraints in K)")
-    if rq > RIGID_TO_FLEXIBLE * lam[6]:
-        raise ValueError(f"{where}.stiffness: the rigid motions of the nodes are not in K's null space "
-                         f"(largest stiffness eigenvalue on them {rq:.4g} (rad/s)^2, {np.sqrt(max(rq, 0)) / (2 * np.pi):.4g} Hz, "
-                         f"against a first flexible mode at {hz[6]:.4g} Hz), although K has 6 zero-frequency "
-                         f"modes: the node coordinates or the DOF order do not match K")
     return out
 
 

@@ -466,3 +466,21 @@ def _tip_mass_matrix(nodes, m):
     d = np.r_[6 * (n - 2):6 * n]
     out[np.ix_(d, d)] = F.T @ Mp @ F
     return out
+
+
+def test_matrices_written_with_nine_digits_are_accepted(tmp_path):
+    """Text matrices of limited precision (9 significant digits, as many exporters write them) are a
+    free-free model to that precision: accepted (a null-space test on eigenvalues would call this
+    100-element frame grounded: its rotational DOF are ~1e12 (rad/s)^2 stiff, so 1e-9 of rounding
+    gives the rigid motions a stiffness of the order of its first mode's). The data's rounding
+    moves the first clamped frequency by 1.6e-5 (measured): the precision of the file, not ours."""
+    nodes, M, K = frame_beam(100)
+    for label, A in (("M", M), ("K", K)):
+        scipy.io.mmwrite(tmp_path / f"beam_{label}.mtx", sp.coo_matrix(A), symmetry="symmetric", precision=9)
+    with open(tmp_path / "beam_nodes.csv", "w") as f:
+        f.write("id,x,y,z\n")
+        for i, x in enumerate(nodes):
+            f.write(f"{i + 1},{x[0]:.9g},{x[1]:.9g},{x[2]:.9g}\n")
+    rc = build_system(load_scenario(beam_scenario(tmp_path, len(nodes), modes=3)), cache_dir=False).comps[0]
+    f1 = bending_hz(BETA_L[0], IY)
+    assert rc.fixed_interface_hz[0] == pytest.approx(f1, rel=1e-4)

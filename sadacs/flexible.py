@@ -128,9 +128,15 @@ class FlexibleModel:
 
 
 def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndarray,
-                   zeta: float, residual: bool, retained: int | None = None) -> FlexibleModel:
+                   zeta: float, residual: bool, retained: int | None = None,
+                   axis_damping: np.ndarray | None = None) -> FlexibleModel:
     """Assemble the FB from a merged model, its modes, input map B (nx, n_in) and output map
-    C (n_out, nx)."""
+    C (n_out, nx).
+
+    The modal damping model: ``zeta`` (the scenario's ``modal_damping``) on every retained mode,
+    plus the gimbal dampers' action on the flexible angles by its diagonal,
+    ``zeta_i += sum_a c_a phi_ia^2 / (2 omega_i)`` (``axis_damping``: c per free axis, N m s/rad,
+    in the order of ``merged.theta_index``; the usual approximation of non-proportional damping)."""
     r = modes.retained if retained is None else retained
     S = modes.shapes[:, :r]
     omega = modes.omega[:r]
@@ -138,7 +144,11 @@ def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndar
         D = C @ residual_flexibility(merged, modes, B, retained=r)
     else:
         D = np.zeros((C.shape[0], B.shape[1]))
-    return FlexibleModel(merged, modes, omega.copy(), np.full(r, float(zeta)), S, S.T @ B, C @ S, D)
+    z = np.full(r, float(zeta))
+    if axis_damping is not None and r and np.any(np.asarray(axis_damping) > 0):
+        phi = S[merged.theta_index]                         # (n_free, r)
+        z = z + (np.asarray(axis_damping, float) @ phi ** 2) / (2.0 * omega)
+    return FlexibleModel(merged, modes, omega.copy(), z, S, S.T @ B, C @ S, D)
 
 
 def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:

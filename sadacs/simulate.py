@@ -214,6 +214,7 @@ class Simulator:
         if self.flexible:
             self.fb = self.flexible_at(s.initial_angles())
         self.counters["setup_s"] = time.perf_counter() - t0
+        self._setup_counters = dict(self.counters)
 
     # -- inputs: u = [gimbal torques (n_free), root wrench (6), wrench per (body, sensor) (6 each)]
     def _layout_inputs(self):
@@ -321,10 +322,7 @@ class Simulator:
                                  subset=True, remove="all")
             self.counters["eigensolutions"] += 1
             fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
-                                self.opts.modal_damping, self.residual)
-            if np.any(self.c_axis > 0) and fb.r:
-                phi = fb.S[merged.theta_index]                 # (n_free, r)
-                fb.zeta = fb.zeta + (self.c_axis @ phi ** 2) / (2.0 * fb.omega)
+                                self.opts.modal_damping, self.residual, axis_damping=self.c_axis)
         self.mode_cache[key] = fb
         return fb
 
@@ -424,7 +422,10 @@ class Simulator:
         return U3, cmds
 
     def run(self, progress: bool | None = None) -> SimulationResult:
+        """One run from the initial state (re-entrant: the counters are this run's, on top of
+        the setup's; the mode cache is kept across runs)."""
         t_start = time.perf_counter()
+        self.counters = dict(self._setup_counters)
         sc, s = self.sc, self.system
         h = self.opts.step
         N = int(round(self.opts.duration / h))

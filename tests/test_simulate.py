@@ -246,3 +246,17 @@ def test_rigid_mass_matrix_equals_merged_rigid_subspace():
         Mrb = rb.mass_matrix(sim.packed, sim.q0)
         # to the rounding of the Craig-Bampton constraint modes (~1e-9, test_craig_bampton)
         np.testing.assert_allclose(R.T @ m.M @ R, Mrb, rtol=1e-8, atol=1e-8 * np.abs(Mrb).max())
+
+
+def test_run_is_reentrant_with_per_run_counters():
+    """Two runs of one Simulator give the same table and the same step counts (the counters are
+    per run; the mode cache kept across runs only adds hits)."""
+    from sadacs.scenario import load_scenario
+    from sadacs.simulate import Simulator
+    sim = Simulator(load_scenario("comparisons/scenarios/paper-tree-slew.toml", variant="ci"))
+    a = sim.run(progress=False)
+    b = sim.run(progress=False)
+    assert np.array_equal(a.data, b.data)
+    for k in ("steps", "rhs_evals", "mode_updates"):
+        assert a.counters[k] == b.counters[k], k
+    assert b.counters["eigensolutions"] <= a.counters["eigensolutions"]

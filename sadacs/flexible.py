@@ -107,6 +107,7 @@ class FlexibleModel:
     Cm: np.ndarray
     D: np.ndarray
     disc: dict | None = None
+    X: np.ndarray | None = None     # (nx, n_in) residual flexibility G_res B (eq 23), None without it
 
     @property
     def r(self) -> int:
@@ -140,15 +141,17 @@ def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndar
     r = modes.retained if retained is None else retained
     S = modes.shapes[:, :r]
     omega = modes.omega[:r]
+    X = None
     if residual and B.shape[1] and C.shape[0]:
-        D = C @ residual_flexibility(merged, modes, B, retained=r)
+        X = residual_flexibility(merged, modes, B, retained=r)
+        D = C @ X
     else:
         D = np.zeros((C.shape[0], B.shape[1]))
     z = np.full(r, float(zeta))
     if axis_damping is not None and r and np.any(np.asarray(axis_damping) > 0):
         phi = S[merged.theta_index]                         # (n_free, r)
         z = z + (np.asarray(axis_damping, float) @ phi ** 2) / (2.0 * omega)
-    return FlexibleModel(merged, modes, omega.copy(), z, S, S.T @ B, C @ S, D)
+    return FlexibleModel(merged, modes, omega.copy(), z, S, S.T @ B, C @ S, D, X=X)
 
 
 def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:
@@ -157,7 +160,7 @@ def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:
     v_out[:] = d.a21 * eta + d.a22 * v + d.g0v * f0 + d.g1v * f1
 
 
-def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v):
+def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):
     """Carry the flexible state across a mode update through the component coordinates.
 
     The physical flexible motion ``z_b = L_b S eta`` of every body (its component coordinates,
@@ -166,17 +169,28 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v):
     omega_i'^2``, which keeps the strain energy it can represent), the velocity in the mass
     inner product (``v' = S'^T sum_b L_b'^T M_b zdot_b``, which keeps the kinetic energy).
     Both reduce to the identity when nothing moved. ``comps`` are the bodies' reduced
-    components. Returns (eta_new, v_new, info): energies before/after and the mass-weighted
-    relative projection residuals of displacement and velocity."""
+    components. With the held input ``u`` (and the residual, eq 23, in both models) the carried
+    displacement is the total one, modal plus quasi-static ``X u``, less the new model's own
+    quasi-static part: ``z_b = L_b (S eta + X u) - L_b' X' u``, so the update keeps the
+    displacement the truncated modes held instead of dropping (or doubling) it. Returns
+    (eta_new, v_new, info): energies before/after and the mass-weighted relative projection
+    residuals of displacement and velocity."""
     Ms = [c.M for c in comps]
     Ks = [c.K for c in comps]
 
+    quasi = u is not None and old.X is not None and new.X is not None
+
     def carry(q, W, stiffness):
         x_old = old.S @ q
+        if stiffness and quasi:
+            x_old = x_old + old.X @ u
+            x_res_new = new.X @ u
         f = np.zeros(new.merged.nx)
         zs = []
         for Lo, Ln, Wb in zip(old.merged.L, new.merged.L, W):
             z = Lo @ x_old
+            if stiffness and quasi:
+                z = z - Ln @ x_res_new
             zs.append(z)
             f += Ln.T @ (Wb @ z)
         q_new = new.S.T @ f

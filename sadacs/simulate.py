@@ -570,7 +570,7 @@ class Simulator:
                         angles[hh, a] = free_now[i]
                     new = self.flexible_at(angles)
                     self.counters["mode_updates"] += 1
-                    eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad)
+                    eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev)
                     i_max = int(np.argmax(dev))
                     hh, a = s.free_axes[i_max]
                     info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,

@@ -260,3 +260,33 @@ def test_run_is_reentrant_with_per_run_counters():
     for k in ("steps", "rhs_evals", "mode_updates"):
         assert a.counters[k] == b.counters[k], k
     assert b.counters["eigensolutions"] <= a.counters["eigensolutions"]
+
+
+def test_mode_update_keeps_the_quasi_static_displacement():
+    """A state that is purely quasi-static (eta = 0, a held input u: the displacement is the
+    residual D u of eq 23) across a 5 deg mode update: carried with u, the outputs after the
+    update (Cm' eta' + D' u) stay closer to those before (D u) than when the residual is dropped
+    (eta' = 0, outputs D' u); with nothing moved the map is the identity. On paper-chain4 (ci) it
+    takes the appendage-4 tip error at the default 5 deg from 0.0755 to 0.0668 (0.0456 at 0.25
+    deg: the rest is the projection, issue #11)."""
+    from sadacs.scenario import load_scenario
+    from sadacs.simulate import Simulator
+    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", variant="ci")
+    sim = Simulator(sc)
+    s = sim.system
+    a0 = s.initial_angles().copy()
+    a1 = a0.copy()
+    h, ax = s.free_axes[0]
+    a1[h, ax] += np.radians(5.0)
+    old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+    rng = np.random.default_rng(1)
+    u = rng.standard_normal(sim.n_in)
+    z = np.zeros(old.r)
+    before = old.D @ u
+    eta_n, _, _ = map_state(old, new, s.comps, z, z, u)
+    with_u = new.Cm @ eta_n + new.D @ u
+    dropped = new.D @ u
+    # measured 4.4e-7 against 6.7e-7 (the retained modes cannot hold all of the difference)
+    assert np.linalg.norm(with_u - before) < 0.8 * np.linalg.norm(dropped - before)
+    same, _, _ = map_state(old, old, s.comps, z, z, u)
+    assert np.allclose(same, 0.0, atol=1e-12 * max(1.0, np.abs(before).max()))

@@ -146,12 +146,13 @@ def _face_centre(spec, face: str) -> np.ndarray:
     return c
 
 
-def _check_disjoint(name, interfaces):
+def _check_disjoint(name, interfaces, node_ids=None):
     seen: dict[int, str] = {}
     for s in interfaces:
         for n in s.nodes:
             if int(n) in seen:
-                raise ValueError(f"components.{name}.interfaces.{s.name}: shares node {int(n)} with "
+                nid = int(n) if node_ids is None else int(node_ids[int(n)])
+                raise ValueError(f"components.{name}.interfaces.{s.name}: shares node {nid} with "
                                  f"interface {seen[int(n)]!r}; interface spiders must be disjoint")
             seen[int(n)] = s.name
 
@@ -366,12 +367,13 @@ SYMMETRY_TOL = 1e-10
 ZERO_EIG_REL = 1e-12
 #: largest relative residual |K G| / (|K| |G|) of the rigid motions G, entry by entry, of a
 #: free-free model: the relative precision of the data (doubles: ~1e-16; text matrices of 9
-#: significant digits: ~5e-10). A 1e3 N/m spring to ground at the root of a 2 m strip (its rigid
-#: heave then at 4 % of the first flexible frequency) leaves 3.6e-5, so the tolerance is 1e-7
-NULL_SPACE_TOL = 1e-7
+#: significant digits: ~5e-10). A 1e3 N/m spring to ground leaves 3.6e-5 at the root of a 2 m
+#: frame strip and 8.9e-8 on the hub-plate's hex27 plate (rigid heave at 1.1 Hz against 26 Hz),
+#: so the tolerance is 1e-8: files need ~9 significant digits
+NULL_SPACE_TOL = 1e-8
 
 
-def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str) -> dict:
+def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str, node_ids=None) -> dict:
     """Refuse (ValueError ``where: reason``) matrices that cannot be a free-free structure:
     sizes that disagree, non-finite or unsymmetric entries, an M that is not positive definite,
     a K whose null space is not exactly the 6 rigid motions of the nodes (grounded or
@@ -410,8 +412,7 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str) -> dict:
     tau = ZERO_EIG_REL * lam_max
     G = rigid_modes(np.asarray(nodes, float), d)
     rq = float(sla.eigvalsh(G.T @ (K @ G), G.T @ (M @ G))[-1])
-    lam = _lowest_eigenvalues(K, M, 8, tau)
-    out.update(rigid_rayleigh=rq, lowest=lam.tolist())
+    out.update(rigid_rayleigh=rq)
     # the rigid motions in K's null space, entry by entry: |K G| against |K| |G| is the relative
     # rounding of the matrices' data (eps for doubles, ~1e-8 for 8-digit text), O(1) where the
     # model is grounded or its coordinates / DOF order do not match K
@@ -420,17 +421,24 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str) -> dict:
     rel = np.where(scl > 0, res / np.where(scl > 0, scl, 1.0), 0.0)
     worst = np.unravel_index(int(np.argmax(rel)), rel.shape)
     out["null_space_residual"] = float(rel[worst])
-    hz = np.sqrt(np.maximum(lam, 0)) / (2 * np.pi)
     if rel[worst] > NULL_SPACE_TOL:
         dof, mode = int(worst[0]), int(worst[1])
         kind = ("translation " + "xyz"[mode]) if mode < 3 else ("rotation about " + "xyz"[mode - 3])
         raise ValueError(f"{where}.stiffness: the rigid motions of the nodes are not in K's null space: the rigid "
                          f"{kind} leaves a force {rel[worst]:.3g} of the stiffness it meets at DOF {dof} (node "
-                         f"{dof // d}, component {dof % d + 1}) (tolerance {NULL_SPACE_TOL:g}): the model is grounded or "
+                         f"{dof // d if node_ids is None else int(node_ids[dof // d])}, component {dof % d + 1}) "
+                         f"(tolerance {NULL_SPACE_TOL:g}): the model is grounded or "
                          f"constrained (a free-free K is needed: interfaces are attached by the scenario), its "
-                         f"node coordinates or DOF order do not match K, or its entries carry fewer than ~8 "
+                         f"node coordinates or DOF order do not match K, or its entries carry fewer than ~9 "
                          f"significant digits")
-    n_zero = int(np.sum(lam <= max(tau, 100.0 * max(rq, 0.0))))
+    lam = _lowest_eigenvalues(K, M, 8, max(tau, 10.0 * abs(rq)))
+    out["lowest"] = lam.tolist()
+    hz = np.sqrt(np.maximum(lam, 0)) / (2 * np.pi)
+    noise = max(tau, 10.0 * abs(rq))         # the rigid motions' own rounding level
+    if lam[0] < -noise:
+        raise ValueError(f"{where}.stiffness: K is not positive semi-definite (lowest eigenvalue {lam[0]:.4g} "
+                         f"(rad/s)^2, beyond the rounding level {noise:.3g} of its rigid motions)")
+    n_zero = int(np.sum(lam <= noise))
     lows = np.round(hz[:min(len(hz), max(n_zero, 6) + 1)], 6).tolist()
     if n_zero > 6:
         raise ValueError(f"{where}.stiffness: K has {n_zero} zero-frequency modes, more than the 6 rigid "
@@ -467,14 +475,14 @@ def _check_positive_definite(M, where: str) -> None:
 
 
 def _lowest_eigenvalues(K, M, k: int, tau: float) -> np.ndarray:
-    """The ``k`` lowest eigenvalues of (K, M), (rad/s)^2: dense for small models, else shift-invert
-    about ``-tau`` (K + tau M is positive definite for a positive semi-definite K)."""
+    """The ``k`` lowest eigenvalues of (K, M), (rad/s)^2, for classifying the zero-frequency modes:
+    dense for small models, else shift-invert about ``-tau`` (an LU: K + tau M may be indefinite
+    when rounding makes the rigid eigenvalues slightly negative)."""
     n = K.shape[0]
     k = min(k, n)
     sigma = -max(tau, 1e-300)
-    if n <= 1500:      # inverse form about sigma: M x = mu (K - sigma M) x, lambda = sigma + 1/mu
-        mu = sla.eigh(M.toarray(), (K - sigma * M).toarray(), eigvals_only=True, subset_by_index=(n - k, n - 1))
-        return np.sort(sigma + 1.0 / mu)
+    if n <= 1500:      # direct form (M is positive definite; K may be indefinite from rounding)
+        return sla.eigh(K.toarray(), M.toarray(), eigvals_only=True, subset_by_index=(0, k - 1))
     lu = spla.splu((K - sigma * M).tocsc())
     op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
     v0 = np.random.default_rng(12345).standard_normal(n)
@@ -568,7 +576,7 @@ def imported_component(name: str, fe_model, spec, where: str | None = None) -> F
         u, c = np.unique(ids, return_counts=True)
         raise ValueError(f"{where}.nodes: node id(s) {u[c > 1][:10].tolist()} appear more than once")
     M, K = sp.csr_matrix(fe_model.M, dtype=float), sp.csr_matrix(fe_model.K, dtype=float)
-    check_fe_matrices(M, K, nodes, fe_model.dofs_per_node, where)
+    check_fe_matrices(M, K, nodes, fe_model.dofs_per_node, where, ids)
     M, K = (0.5 * (M + M.T)).tocsr(), (0.5 * (K + K.T)).tocsr()
 
     def node_sets(kind: str) -> list[NodeSet]:
@@ -579,7 +587,7 @@ def imported_component(name: str, fe_model, spec, where: str | None = None) -> F
         return out
 
     interfaces, sensors = node_sets("interfaces"), node_sets("sensors")
-    _check_disjoint(name, interfaces)
+    _check_disjoint(name, interfaces, ids)
     n_interior = int(fe_model.dofs_per_node) * (len(nodes) - len(set().union(*[set(i.nodes.tolist()) for i in interfaces])))
     if spec.fixed_interface_modes > n_interior:
         raise ValueError(f"{where}.fixed_interface_modes: {spec.fixed_interface_modes} asked, but the model "

@@ -50,15 +50,18 @@ def file_digest(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def read_matrix(path: str | Path, where: str) -> sp.csr_matrix:
-    """A Matrix Market file (coordinate or array; ``symmetric`` storage expanded) as csr."""
+def read_matrix(path: str | Path, where: str, square: bool = True) -> sp.csr_matrix:
+    """A Matrix Market file (coordinate or array; ``symmetric`` storage expanded) as csr; real
+    entries only (a complex file is refused, not truncated)."""
     import scipy.io
     try:
         A = scipy.io.mmread(str(path))
     except Exception as e:          # noqa: BLE001 - any parse failure is the user's file
         raise ValueError(f"{where}: {path} is not a readable Matrix Market file ({e})") from None
+    if np.iscomplexobj(A.data if sp.issparse(A) else A):
+        raise ValueError(f"{where}: {path} holds complex entries; mass, stiffness and output matrices are real")
     A = sp.csr_matrix(A, dtype=float) if not sp.issparse(A) else A.tocsr().astype(float)
-    if A.shape[0] != A.shape[1]:
+    if square and A.shape[0] != A.shape[1]:
         raise ValueError(f"{where}: {path} is {A.shape[0]} x {A.shape[1]}, not square")
     return A
 
@@ -80,7 +83,15 @@ def read_node_table(path: str | Path, where: str) -> tuple[np.ndarray, np.ndarra
         raise ValueError(f"{where}: {path}: coordinates must be numbers (columns "
                          f"{list(df.columns[1:])})") from None
     if not np.issubdtype(ids.dtype, np.integer):
-        raise ValueError(f"{where}: {path}: node ids must be integers (column {df.columns[0]!r})")
+        # ids written as floats (np.savetxt writes 1.000e+00) are accepted when integral
+        try:
+            f = np.asarray(ids, dtype=float)
+        except (TypeError, ValueError):
+            f = None
+        if f is None or not np.all(np.isfinite(f)) or not np.all(f == np.round(f)):
+            raise ValueError(f"{where}: {path}: node ids must be integers (column {df.columns[0]!r}; "
+                             f"a trailing comma on each row also shifts the columns)")
+        ids = np.round(f)
     if not np.isfinite(xyz).all():
         raise ValueError(f"{where}: {path}: coordinates must be finite numbers")
     return ids.astype(np.int64), xyz

@@ -106,15 +106,29 @@ def fe_component(cname: str, sc: Scenario) -> FEComponent | None:
         return imported_component(cname, read_matrices(spec, where), spec, where)
     if isinstance(spec, NastranComponent):
         from .nastran import read_nastran
-        fe_model = read_nastran(spec.bdf, op4=spec.op4, punch=spec.punch, mass=spec.mass,
-                                stiffness=spec.stiffness)
+        key = "op4" if spec.op4 is not None else "punch"
+        fe_model = _read(lambda: read_nastran(spec.bdf, op4=spec.op4, punch=spec.punch, mass=spec.mass,
+                                              stiffness=spec.stiffness), f"{where}.{key}", f"{spec.bdf}, {getattr(spec, key)}")
         return imported_component(cname, fe_model, spec, where)
     if isinstance(spec, MeshComponent):
         from .mesh_import import read_mesh
         mat = sc.materials[spec.material]
-        fe_model = read_mesh(spec.file, mat.E, mat.nu, mat.rho, element=spec.element, scale=spec.scale)
+        fe_model = _read(lambda: read_mesh(spec.file, mat.E, mat.nu, mat.rho, element=spec.element, scale=spec.scale),
+                         f"{where}.file", spec.file)
         return imported_component(cname, fe_model, spec, where)
     return None
+
+
+def _read(fn, where: str, files: str):
+    """A reader's result; any failure of the file (a parser's own exception types included) as a
+    ValueError naming the key and the file, so that the command line refuses it (exit 2)."""
+    try:
+        return fn()
+    except ImportError:
+        raise
+    except Exception as e:          # noqa: BLE001 - whatever the third-party reader raises
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{where}: {files}: {msg}") from None
 
 
 def reduced_component(cname: str, sc: Scenario, cache_dir=None, keep_shapes: bool = False,
@@ -131,9 +145,7 @@ def reduced_component(cname: str, sc: Scenario, cache_dir=None, keep_shapes: boo
         K = read_matrix(spec.stiffness, f"{where}.stiffness").toarray()
         out = None
         if spec.output is not None:
-            import scipy.io
-            out = scipy.io.mmread(spec.output)
-            out = out.toarray() if hasattr(out, "toarray") else np.asarray(out, float)
+            out = read_matrix(spec.output, f"{where}.output", square=False).toarray()
         return delivered_component(
             cname, M, K, tuple(spec.interfaces), [p.point for p in spec.interfaces.values()],
             tuple(spec.sensors), [p.point for p in spec.sensors.values()], out, spec.coordinates,

@@ -54,7 +54,11 @@ def test_every_applicable_mutant_is_caught(baseline, tmp_path):
     assert all(table[n]["flexible part off"][0] == "caught" for n in SCENARIOS)
     assert all(table[n]["eq 23 off"][0] == "caught" for n in SCENARIOS)
     assert table["paper-tree-slew"]["no mode updates"][0] == "caught"
-    assert table["paper-chain4"]["half the modes"][0] == "caught"
+    # halving the retained modes is, with the residual (eq 23) on, below a mutant's applicability
+    # (0.05 of the flexible excursion) in every library scene: measured 0.035 on paper-chain4 since
+    # mode updates carry the quasi-static residual (it was caught there before), 0.034 on
+    # paper-tree-slew; its effect is listed in the table, and the loop above holds it to
+    # "caught or not applicable" like every mutant
     # a planar hinge on a hub of isotropic inertia: updates change nothing, so are not applicable
     assert table["hub-plate"]["no mode updates"][0].startswith("not applicable")
     text = report.read_text()

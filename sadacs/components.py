@@ -94,15 +94,20 @@ def _patch_nodes(nodes, elements, patch, what: str) -> np.ndarray:
     else:
         nearest = int(np.argmin(np.linalg.norm(nodes - np.asarray(patch.point), axis=1)))
         ids = fe.element_nodes_around(elements, nearest)
+    _check_fittable(nodes, ids, what, "a rigid fit", "a larger radius or a face")
+    return np.asarray(ids, dtype=np.int64)
+
+
+def _check_fittable(nodes, ids, what: str, fit: str, remedy: str) -> None:
+    """A patch whose nodal translations determine a rigid motion: at least 3 nodes, not collinear."""
     if len(ids) < 3:
-        raise ValueError(f"{what}: the patch has {len(ids)} node(s); a rigid fit needs at least 3 "
+        raise ValueError(f"{what}: the patch has {len(ids)} node(s); {fit} needs at least 3 "
                          f"non-collinear nodes (give a larger radius)")
     r = nodes[ids] - nodes[ids].mean(axis=0)
     sv = np.linalg.svd(r, compute_uv=False)
     if sv[1] <= 1e-9 * max(sv[0], 1e-300):
         raise ValueError(f"{what}: the patch's {len(ids)} nodes are collinear, so a rotation about "
-                         f"their line is undefined (give a larger radius or a face)")
-    return np.asarray(ids, dtype=np.int64)
+                         f"their line is undefined (give {remedy})")
 
 
 def box_component(name: str, spec, material) -> FEComponent:
@@ -431,10 +436,10 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str, node_ids=None
                          f"constrained (a free-free K is needed: interfaces are attached by the scenario), its "
                          f"node coordinates or DOF order do not match K, or its entries carry fewer than ~9 "
                          f"significant digits")
-    lam = _lowest_eigenvalues(K, M, 8, max(tau, 10.0 * abs(rq)))
+    noise = max(tau, 10.0 * abs(rq))         # the rigid motions' own rounding level
+    lam = _lowest_eigenvalues(K, M, 8, noise)
     out["lowest"] = lam.tolist()
     hz = np.sqrt(np.maximum(lam, 0)) / (2 * np.pi)
-    noise = max(tau, 10.0 * abs(rq))         # the rigid motions' own rounding level
     if lam[0] < -noise:
         raise ValueError(f"{where}.stiffness: K is not positive semi-definite (lowest eigenvalue {lam[0]:.4g} "
                          f"(rad/s)^2, beyond the rounding level {noise:.3g} of its rigid motions)")
@@ -544,14 +549,7 @@ def _imported_patch(fe_model, p, what: str, interface: bool) -> tuple[np.ndarray
     if len(ids) == 0:
         raise ValueError(f"{what}: the patch holds no node (give a larger radius)")
     if d == 3:          # with 6 DOF per node the nodal rotations carry the patch's rotation
-        if len(ids) < 3:
-            raise ValueError(f"{what}: the patch has {len(ids)} node(s); a rigid fit of nodal translations "
-                             f"needs at least 3 non-collinear nodes (give a larger radius)")
-        r = nodes[ids] - nodes[ids].mean(axis=0)
-        sv = np.linalg.svd(r, compute_uv=False)
-        if sv[1] <= 1e-9 * max(sv[0], 1e-300):
-            raise ValueError(f"{what}: the patch's {len(ids)} nodes are collinear, so a rotation about "
-                             f"their line is undefined (give a larger radius, a group or a face)")
+        _check_fittable(nodes, ids, what, "a rigid fit of nodal translations", "a larger radius, a group or a face")
     return np.asarray(ids, np.int64), point
 
 

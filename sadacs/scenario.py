@@ -105,6 +105,14 @@ def _radians(v: float, what: str) -> float:
     return v
 
 
+def _inertia_moments(v) -> np.ndarray:
+    """Principal moments of a symmetric 3x3 inertia (refused if it is not symmetric)."""
+    J = np.array(v, dtype=float)
+    if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(J).max())):
+        raise ValueError("inertia must be symmetric")
+    return np.linalg.eigvalsh(J)
+
+
 class Material(_Model):
     E: Num = Field(gt=0, description="Young's modulus, Pa")
     nu: Num = Field(gt=-1.0, lt=0.5, description="Poisson ratio")
@@ -147,10 +155,7 @@ class LumpedMass(_Model):
     @field_validator("inertia")
     @classmethod
     def _psd(cls, v):
-        J = np.array(v, dtype=float)
-        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(J).max())):
-            raise ValueError("inertia must be symmetric")
-        ev = np.linalg.eigvalsh(J)
+        ev = _inertia_moments(v)
         if ev.min() < -1e-12 * max(1.0, abs(ev).max()):
             raise ValueError(f"inertia must be positive semi-definite (eigenvalues {ev.tolist()})")
         return v
@@ -232,10 +237,7 @@ class RigidComponent(_Component):
     @field_validator("inertia")
     @classmethod
     def _spd(cls, v):
-        J = np.array(v, dtype=float)
-        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(J).max())):
-            raise ValueError("inertia must be symmetric")
-        ev = np.linalg.eigvalsh(J)
+        ev = _inertia_moments(v)
         if not (np.all(np.isfinite(ev)) and np.isfinite(ev.sum())):
             raise ValueError(f"inertia entries too large: the principal moments overflow ({ev.tolist()})")
         if ev.min() <= 0:

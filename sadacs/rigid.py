@@ -92,7 +92,7 @@ from . import gimbal, rotations
 __all__ = [
     "RigidBody", "GimbalJoint", "RigidTree", "PackedTree", "Kinematics", "compile_tree",
     "forward_kinematics", "mass_matrix", "nonlinear_effects", "rnea", "passive_torques",
-    "forward_dynamics", "forward_dynamics_batch", "energy", "momentum", "step_rk4", "integrate",
+    "forward_dynamics", "forward_dynamics_batch", "energy", "momentum", "energy_momentum", "step_rk4", "integrate",
     "check_regular", "make_gimbal", "nq_nv",
 ]
 
@@ -1622,12 +1622,18 @@ def energy(tree, q, v) -> float:
 
 def momentum(tree, q, v) -> tuple[np.ndarray, np.ndarray]:
     """(linear momentum (3), angular momentum about the N origin (3)), both in N components."""
+    return energy_momentum(tree, q, v)[2:]
+
+
+def energy_momentum(tree, q, v) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """(kinetic energy J, spring energy J, linear momentum (3), angular momentum about the N
+    origin (3)) from one pass of the kernel; momenta in N components. ``tree`` may be packed."""
     pt = compile_tree(tree)
     q, out = _energy_momentum(pt, q, v)
     R = rotations.quat_to_matrix(q[3:7])
     p = R @ out[5:8]
     L = R @ out[2:5] + np.cross(q[:3], p)
-    return p, L
+    return float(out[0]), float(out[1]), p, L
 
 
 def check_regular(tree, q, tol: float = 1e-3) -> None:

@@ -645,26 +645,19 @@ class Simulator:
                 any(c.kind not in ("gimbal_pd",) for c in sc.controllers):
             return None
         passive = not sc.loads and not sc.controllers
-        ke, p, L = self._momentum(self.q0, self.v0)
+        ke, pe, p, L = rb.energy_momentum(self.packed, self.q0, self.v0)
         M = rb.mass_matrix(self.packed, self.q0)
         return {"H0": L, "p0": p, "mass": float(M[0, 0]),
                 "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke,
-                "E0": rb.energy(self.packed, self.q0, self.v0) if passive else None}
-
-    def _momentum(self, q, v):
-        """(kinetic energy, linear momentum, angular momentum about the N origin), N components."""
-        _, e = rb._energy_momentum(self.packed, q, v)
-        R = quat_to_matrix(q[3:7])
-        p = R @ e[5:8]
-        return float(e[0]), p, R @ e[2:5] + np.cross(q[:3], p)
+                "E0": ke + pe if passive else None}
 
     def _momentum_check(self, mom, q, v):
-        ke, p, L = self._momentum(q, v)
+        ke, pe, p, L = rb.energy_momentum(self.packed, q, v)
         mom["ke_max"] = max(mom["ke_max"], ke)
         if mom["E0"] is not None:
             # a passive scene (no load, no controller) cannot gain energy: springs keep it, dampers
             # and the exchange with the flexible modes (at most their own energy) lower it
-            E = rb.energy(self.packed, q, v)
+            E = ke + pe
             if E > mom["E0"] * (1.0 + ENERGY_GROWTH) + 1e-300:
                 return ("rigid tree", f"the rigid energy grew to {E / mom['E0']:.4g} x its initial value in a "
                         f"passive scene (no loads, no controllers; tolerance {ENERGY_GROWTH:g}): the integration "

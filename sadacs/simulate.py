@@ -651,6 +651,15 @@ class Simulator:
                 "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke,
                 "E0": ke + pe if passive else None}
 
+    def total_energy(self, q, v, eta, etad, fb) -> float:
+        """Energy of the split state (J): the rigid tree's (kinetic, and the springs on the rigid
+        angles), the retained modes' (with the springs on the flexible angles inside them), and
+        the springs' cross term ``k theta_rigid y`` (y: the flexible angles, the first output rows).
+        Conserved by a passive scene; the residual's quasi-static energy is not included."""
+        ke, pe, _, _ = rb.energy_momentum(self.packed, q, v)
+        y = (fb.Cm @ eta)[:self.n_free]
+        return ke + pe + fb.energy(eta, etad) + float(self.k_axis @ (q[7:] * y))
+
     def _momentum_check(self, mom, q, v):
         ke, pe, p, L = rb.energy_momentum(self.packed, q, v)
         mom["ke_max"] = max(mom["ke_max"], ke)

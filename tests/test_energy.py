@@ -10,15 +10,8 @@ h/2 and lost energy at first order in the step (3.7e-3 in 300 s at h = 10 ms, 1.
 import numpy as np
 import pytest
 
-from sadacs import rigid as rb
 from sadacs.scenario import load_scenario
 from sadacs.simulate import Simulator
-
-
-def total_energy(sim, q, v, eta, etad, fb):
-    y = fb.Cm @ eta
-    return (rb.energy(sim.packed, q, v) + 0.5 * np.sum(etad ** 2) + 0.5 * np.sum(fb.omega ** 2 * eta ** 2)
-            + sim.k_axis[0] * q[7] * y[0])
 
 
 @pytest.mark.parametrize("h", [0.01, 0.005])
@@ -28,10 +21,10 @@ def test_total_energy_of_a_sprung_gimbal_is_conserved(h):
         "solver.duration=100.0", f"solver.step={h}", "solver.modal_damping=0.0", "solver.residual=false",
         'outputs.channels=["hinge.shoulder.angle2"]'])
     sim = Simulator(sc)
-    E0 = total_energy(sim, sim.q0, sim.v0, np.zeros(sim.fb.r), np.zeros(sim.fb.r), sim.fb)
+    E0 = sim.total_energy(sim.q0, sim.v0, np.zeros(sim.fb.r), np.zeros(sim.fb.r), sim.fb)
     sim.run(progress=False)
     f = sim.final_state
-    drift = (total_energy(sim, f["q"], f["v"], f["eta"], f["etad"], f["fb"]) - E0) / E0
+    drift = (sim.total_energy(f["q"], f["v"], f["eta"], f["etad"], f["fb"]) - E0) / E0
     # measured 1.4e-5 at both steps over 300 s (the exchange with the truncated modes, not a
     # drift in h); the held torque gave -1.2e-3 (100 s, 10 ms)
     assert abs(drift) < 1e-4, drift

@@ -155,12 +155,8 @@ def case_long(full: bool):
     sim = Simulator(sc)
     sim.run(progress=False)
     f = sim.final_state
-
-    def energy(q, v, eta, etad, fb):
-        return (rb.energy(sim.packed, q, v) + 0.5 * np.sum(etad ** 2) + 0.5 * np.sum(fb.omega ** 2 * eta ** 2)
-                + sim.k_axis[0] * q[7] * (fb.Cm @ eta)[0])
-    E0 = energy(sim.q0, sim.v0, np.zeros(sim.fb.r), np.zeros(sim.fb.r), sim.fb)
-    E1 = energy(f["q"], f["v"], f["eta"], f["etad"], f["fb"])
+    E0 = sim.total_energy(sim.q0, sim.v0, np.zeros(sim.fb.r), np.zeros(sim.fb.r), sim.fb)
+    E1 = sim.total_energy(f["q"], f["v"], f["eta"], f["etad"], f["fb"])
     rows.append({"case": "long", "what": f"passive sprung gimbal, {D:g} s at 10 ms (residual off)",
                  "sadacs": "held" if abs(E1 / E0 - 1) < 1e-3 else "energy drift",
                  "reference": "not run", "numbers": f"total energy drift {(E1 - E0) / E0:.2e}"})

@@ -166,6 +166,23 @@ def test_lumped_tip_mass_matches_the_transcendental_frequency_equation(beam100):
     assert rc.com[0] == pytest.approx((RHO * A * L * L / 2 + mt * L) / (RHO * A * L + mt), rel=1e-13)
 
 
+def plate_matrices_toml(modes: int, extra: str = "") -> str:
+    """The hub-plate's plate as a ``shape = "matrices"`` component (files ``plate_*`` written by
+    :func:`write_model` with ``tag="plate"``), the box's patches, 3 DOF per node."""
+    return textwrap.dedent(f"""\
+        [components.plate]
+        shape = "matrices"
+        mass = "plate_M.mtx"
+        stiffness = "plate_K.mtx"
+        nodes = "plate_nodes.csv"
+        dofs_per_node = 3
+        fixed_interface_modes = {modes}
+        interfaces.root = {{ face = "x-" }}
+        sensors.tip = {{ point = [2.0, 0.0, 0.0] }}
+        sensors.mid = {{ point = [1.0, 0.0, 0.0] }}
+        """) + extra
+
+
 def test_three_dof_matrices_equal_the_box_component(tmp_path):
     """Our own hex27 plate written as Matrix Market (3 DOF per node) and read back with the same
     patches gives the box component's reduction (frequencies and maps to rounding)."""
@@ -173,18 +190,7 @@ def test_three_dof_matrices_equal_the_box_component(tmp_path):
     comp = fe_component("plate", box)
     write_model(tmp_path, comp.nodes, comp.M, comp.K, tag="plate")
     spec = box.components["plate"]
-    text = textwrap.dedent(f"""\
-        name = "plate-matrices"
-        [components.plate]
-        shape = "matrices"
-        mass = "plate_M.mtx"
-        stiffness = "plate_K.mtx"
-        nodes = "plate_nodes.csv"
-        dofs_per_node = 3
-        fixed_interface_modes = {spec.fixed_interface_modes}
-        interfaces.root = {{ face = "x-" }}
-        sensors.tip = {{ point = [2.0, 0.0, 0.0] }}
-        sensors.mid = {{ point = [1.0, 0.0, 0.0] }}
+    text = 'name = "plate-matrices"\n' + plate_matrices_toml(spec.fixed_interface_modes) + textwrap.dedent("""\
         [[bodies]]
         name = "panel"
         component = "plate"

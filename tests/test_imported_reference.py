@@ -23,7 +23,7 @@ from sadacs.scenario import load_scenario  # noqa: E402
 from sadacs.system import build_system, fe_component  # noqa: E402
 
 from reference.exudyn_model import linearized_frequencies  # noqa: E402
-from tests.test_imported import frame_beam, write_model  # noqa: E402
+from tests.test_imported import frame_beam, plate_matrices_toml, write_model  # noqa: E402
 
 HUB_PLATE = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "hub-plate.toml"
 
@@ -45,19 +45,8 @@ def matrices_scene(tmp_path_factory):
     folder = tmp_path_factory.mktemp("imported")
     comp = fe_component("plate", load_scenario(HUB_PLATE, variant="ci"))
     write_model(folder, comp.nodes, comp.M, comp.K, tag="plate")
-    plate = textwrap.dedent("""\
-        [components.plate]
-        shape = "matrices"
-        mass = "plate_M.mtx"
-        stiffness = "plate_K.mtx"
-        nodes = "plate_nodes.csv"
-        dofs_per_node = 3
-        fixed_interface_modes = 8
-        interfaces.root = { face = "x-" }
-        sensors.tip = { point = [2.0, 0.0, 0.0] }
-        sensors.mid = { point = [1.0, 0.0, 0.0] }
-        masses = [{ point = [2.0, 0.0, 0.0], mass = 1.5, inertia = [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2e-3]], radius = 0.12 }]
-        """)
+    plate = plate_matrices_toml(8, 'masses = [{ point = [2.0, 0.0, 0.0], mass = 1.5, inertia = [[1e-3, 0, 0], '
+                                   '[0, 2e-3, 0], [0, 0, 2e-3]], radius = 0.12 }]\n')
     return _scene(folder, plate)
 
 

@@ -40,14 +40,7 @@ TETRA10_EDGES = ((0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3))
 # --------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------
-def rigid_modes(nodes: np.ndarray) -> np.ndarray:
-    """G (3n, 6): translations e_0, e_1, e_2 and rotations e_k x X about the origin."""
-    n = nodes.shape[0]
-    G = np.zeros((n, 3, 6))
-    G[:, [0, 1, 2], [0, 1, 2]] = 1.0
-    for k in range(3):
-        G[:, :, 3 + k] = np.cross(np.eye(3)[k], nodes)
-    return G.reshape(3 * n, 6)
+from .test_fe import rigid_modes  # noqa: E402  (the tests' own rigid fields, independent of sadacs)
 
 
 def dofs_of(rows) -> np.ndarray:

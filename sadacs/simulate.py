@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import loop as _loop
 from . import rigid as rb
 from .components import transport
 from .fastrot import quat_of, rotvec_of_composition
@@ -421,9 +422,16 @@ class Simulator:
                 for c in self.sc.controllers]
         return U3, cmds
 
-    def run(self, progress: bool | None = None) -> SimulationResult:
+    def run(self, progress: bool | None = None, loop: str = "compiled") -> SimulationResult:
         """One run from the initial state (re-entrant: the counters are this run's, on top of
-        the setup's; the mode cache is kept across runs)."""
+        the setup's; the mode cache is kept across runs).
+
+        ``loop="compiled"`` (default) runs the samples between segment boundaries (input
+        tables, steps with a load breakpoint inside, mode updates) in one numba call
+        (:func:`sadacs.loop.run_samples`); ``loop="python"`` runs every sample here, the
+        readable statement of the same arithmetic (tests hold the two equal to rounding)."""
+        if loop not in ("compiled", "python"):
+            raise ValueError(f"loop must be 'compiled' or 'python', not {loop!r}")
         t_start = time.perf_counter()
         self.counters = dict(self._setup_counters)
         sc, s = self.sc, self.system
@@ -432,6 +440,7 @@ class Simulator:
         times = h * np.arange(N + 1)
         nsub = self.opts.rigid_substeps
         seg_ends = self.segment_ends(times)
+        split_steps = [k for k in range(N) if seg_ends[k]]
         q, v = self.q0.copy(), self.v0.copy()
         fb = self.fb
         r = fb.r if fb is not None else 0
@@ -467,8 +476,9 @@ class Simulator:
         watch = self._monitor_plan()
         mom = self._momentum_plan()
         P_env = self._envelope_plan() if fb is not None else None
-        rate_max, flexrot_max = 0.0, 0.0
+        env_acc = np.zeros(2)                 # [max body rate, max flexible gimbal rotation]
         w1_min = float(fb.omega[0]) if fb is not None and fb.r else np.inf
+        fast = self._kernel_plan(watch, mom, P_env) if loop == "compiled" else None
 
         def failed(k_good, t, where, cause):
             part = SimulationResult(times[:k_good + 1], list(self.columns), out[:k_good + 1].copy(),
@@ -476,10 +486,62 @@ class Simulator:
             return SimulationFailed(f"{sc.name}: the run stopped at t = {t:.6g} s ({where}): {cause}",
                                     float(t), where, cause, part)
 
-        for k in range(N + 1):
+        def mode_update(k, free_now):
+            """After step k: re-merge at the RB angles, carry the flexible state across."""
+            nonlocal fb, eta, etad, eta_n, etad_n, merge_free, w1_min
+            dev = np.abs(free_now - merge_free)
+            angles = s.initial_angles().copy()
+            for i, (hh, a) in enumerate(s.free_axes):
+                angles[hh, a] = free_now[i]
+            new = self.flexible_at(angles)
+            self.counters["mode_updates"] += 1
+            eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev)
+            i_max = int(np.argmax(dev))
+            hh, a = s.free_axes[i_max]
+            info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
+                         "angle_change_deg": float(np.degrees(dev[i_max]))})
+            updates.append(info)
+            fb = new
+            if fb.r:
+                w1_min = min(w1_min, float(fb.omega[0]))
+            eta, etad = eta_new, etad_new
+            eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
+            merge_free = free_now.copy()
+
+        k = 0
+        while True:
             if k < N and (U3 is None or k >= k0 + len(U3)):
                 k0 = k
                 U3, cmds = self.tabulate(k, min(N, k + self.CHUNK), times, nsub)
+                if fast is not None:
+                    fast["gp_ang"], fast["gp_rate"] = self._command_tables(cmds, len(U3))
+            if fast is not None and (k == N or not seg_ends[k]):
+                nxt = next((kk for kk in split_steps if kk >= k), N)
+                k_stop = min(k0 + len(U3), nxt) if k < N else N + 1
+                if k_stop == N:
+                    k_stop = N + 1
+                code, kk, nsteps = self._run_kernel(fast, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad,
+                                                    u_prev, passive, has_ctrl, merge_free, thr, env_acc, out)
+                self.counters["steps"] += nsteps
+                self.counters["rhs_evals"] += 4 * nsub * nsteps
+                if bar is not None:
+                    bar.update(nsteps)
+                if code == _loop.MONITOR or code == _loop.MOMENTUM:
+                    if fb is not None:
+                        y = fb.Cm @ eta + fb.D @ u_prev
+                    bad = self._monitor(watch, q, y) if code == _loop.MONITOR else self._momentum_check(mom, q, v)
+                    raise failed(kk, times[kk], *(bad or ("monitor", "a run-time bound was crossed at rounding level")))
+                if code == _loop.NONFINITE:
+                    raise failed(kk, times[kk + 1], "state", "non-finite state (the run diverged). "
+                                 + self._divergence_hint())
+                if code == _loop.UPDATE:
+                    mode_update(kk, q[7:].copy())
+                    k = kk + 1
+                    continue
+                if kk >= N:
+                    break
+                k = kk
+                continue
             if fb is not None:
                 y = fb.Cm @ eta + fb.D @ u_prev
                 yd = fb.Cm @ etad
@@ -493,8 +555,8 @@ class Simulator:
                 spd = float(np.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
                 if nf:
                     spd += float((P_env @ np.abs(v[6:])).max())
-                    flexrot_max = max(flexrot_max, float(np.abs(y[:nf]).max()))
-                rate_max = max(rate_max, spd)
+                    env_acc[1] = max(env_acc[1], float(np.abs(y[:nf]).max()))
+                env_acc[0] = max(env_acc[0], spd)
             if k == N:
                 break
             u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
@@ -555,46 +617,120 @@ class Simulator:
                         step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                         eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                         u_prev = u_b
+            u_prev = np.array(u_prev)          # (the compiled loop writes it in place)
             self.counters["steps"] += 1
             if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
                 raise failed(k, times[k + 1], "state", "non-finite state (the run diverged). " + self._divergence_hint())
             if bar is not None:
                 bar.update(1)
-            # mode update
-            if fb is not None and self.updates_enabled:
-                free_now = q[7:]
-                dev = np.abs(free_now - merge_free)
-                if dev.max() > thr:
-                    angles = s.initial_angles().copy()
-                    for i, (hh, a) in enumerate(s.free_axes):
-                        angles[hh, a] = free_now[i]
-                    new = self.flexible_at(angles)
-                    self.counters["mode_updates"] += 1
-                    eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev)
-                    i_max = int(np.argmax(dev))
-                    hh, a = s.free_axes[i_max]
-                    info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
-                                 "angle_change_deg": float(np.degrees(dev[i_max]))})
-                    updates.append(info)
-                    fb = new
-                    if fb.r:
-                        w1_min = min(w1_min, float(fb.omega[0]))
-                    eta, etad = eta_new, etad_new
-                    eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
-                    merge_free = free_now.copy()
+            if fb is not None and self.updates_enabled and np.abs(q[7:] - merge_free).max(initial=0.0) > thr:
+                mode_update(k, q[7:].copy())
+            k += 1
         if bar is not None:
             bar.close()
         self.counters["loop_s"] = time.perf_counter() - t_start
         self.final_state = {"q": q, "v": v, "eta": eta, "etad": etad, "fb": fb}
         env = None
         if P_env is not None:
-            env = {"max_body_rate": rate_max, "first_flexible_hz": w1_min / (2 * np.pi),
-                   "rate_ratio": rate_max / w1_min if np.isfinite(w1_min) else 0.0,
-                   "flex_rotation_rad": flexrot_max}
+            env = {"max_body_rate": float(env_acc[0]), "first_flexible_hz": w1_min / (2 * np.pi),
+                   "rate_ratio": float(env_acc[0]) / w1_min if np.isfinite(w1_min) else 0.0,
+                   "flex_rotation_rad": float(env_acc[1])}
         counters = dict(self.counters)
         counters["envelope"] = env
         return SimulationResult(times, list(self.columns), out, counters, updates,
                                 self.envelope_warnings(env))
+
+    # -- the compiled loop's static arguments --------------------------------------------------------
+    def _kernel_plan(self, watch, mom, P_env) -> dict:
+        """Everything :func:`sadacs.loop.run_samples` needs that a run does not change, as arrays."""
+        s, sc = self.system, self.sc
+        if getattr(self, "_plan", None) is None:
+            self._record_plan()
+        codes = {"hangle": 0, "hrigid": 1, "hrate": 2, "attitude": 3, "rate": 4, "disp": 5, "pos": 6, "rot": 7}
+        n = len(self._plan)
+        kind, col, idx, r0 = (np.zeros(n, np.int64) for _ in range(4))
+        pt, extra = np.zeros((n, 3)), np.zeros(n)
+        for c, (kd, cl, ix, ex) in enumerate(self._plan):
+            kind[c], col[c] = codes[kd], cl
+            if kd in ("hangle", "hrigid", "hrate"):
+                idx[c], extra[c] = ix, ex
+            elif kd in ("attitude", "rate"):
+                idx[c] = ix
+            elif kd == "disp":
+                r0[c] = -1 if ix is None else ix
+            else:
+                idx[c], r0[c], pt[c] = ix, ex[0], ex[1]
+        gp = [c for c in sc.controllers if c.kind == "gimbal_pd" and c.sampled]
+        gp_i = np.array([s.hinges[s.hinge_index(c.hinge)].free_index[c.axis - 1] for c in gp], np.int64)
+        gp_ref0 = np.array([s.hinges[s.hinge_index(c.hinge)].angles[c.axis - 1] for c in gp], float)
+        at = self.attitude_ctrl
+        locks, disp = watch
+        mom_ref = np.full(9, np.nan)
+        if mom is not None:
+            mom_ref[0] = np.nan if mom["E0"] is None else mom["E0"]
+            mom_ref[1:4], mom_ref[4:7] = mom["p0"], mom["H0"]
+            mom_ref[7], mom_ref[8] = mom["mass"], mom["inertia"]
+        f64 = lambda x, *shape: np.ascontiguousarray(np.asarray(x, float).reshape(shape))  # noqa: E731
+        return {
+            "wr_kb": np.array([kb for kb, _ in self.wrench_targets], np.int64),
+            "wr_p": f64([p for _, p in self.wrench_targets], -1, 3),
+            "wr_c0": np.array([self.i_root + 6 + 6 * j for j in range(len(self.wrench_targets))], np.int64),
+            "gp_i": gp_i, "gp_kp": f64([c.kp for c in gp], -1), "gp_kd": f64([c.kd for c in gp], -1),
+            "gp_ref0": gp_ref0,
+            "at_kp": f64([c.kp for c in at], -1), "at_kd": f64([c.kd for c in at], -1),
+            "at_RcT": f64([quat_to_matrix(c.attitude).T for c in at], -1, 3, 3),
+            "root_rows": -1 if self.root_rows is None else int(self.root_rows),
+            "needs_kin": bool(self._needs_kin), "rec_kind": kind, "rec_col": col, "rec_idx": idx,
+            "rec_r0": r0, "rec_pt": pt, "rec_extra": extra,
+            "lock_mid": np.array([-1 if m is None else m for _, _, _, m, _ in locks], np.int64),
+            "lock_fixed": f64([f for *_, f in locks], -1),
+            "lock_proper": np.array([p for _, _, p, _, _ in locks], np.bool_),
+            "disp_r0": np.array([d[1] for d in disp], np.int64), "disp_lim": f64([d[2] for d in disp], -1),
+            "has_mom": mom is not None, "mom_ref": mom_ref, "mom": mom,
+            "env_on": P_env is not None,
+            "P_env": np.ascontiguousarray(P_env if P_env is not None else np.zeros((0, self.n_free)), dtype=float),
+            "k_axis": f64(self.k_axis, -1), "c_axis": f64(self.c_axis, -1),
+            "no_fb": (np.zeros(0), np.zeros((0, self.n_in)), np.zeros((self.n_out, 0)),
+                      np.zeros((self.n_out, self.n_in))),
+        }
+
+    def _command_tables(self, cmds, n) -> tuple[np.ndarray, np.ndarray]:
+        """(angle, rate) commands of the sampled gimbal controllers over a table, (n_ctrl, n)."""
+        idx = [i for i, c in enumerate(self.sc.controllers) if c.kind == "gimbal_pd" and c.sampled]
+        ang = np.zeros((len(idx), n))
+        rate = np.zeros((len(idx), n))
+        for j, i in enumerate(idx):
+            ang[j], rate[j] = cmds[i][0], cmds[i][1]
+        return ang, rate
+
+    def _run_kernel(self, fp, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad, u_prev, passive,
+                    has_ctrl, merge_free, thr, env_acc, out):
+        pk = self.packed
+        if fb is not None:
+            d = fb.discretized(self.opts.step)
+            fbargs = (True, d.a11, d.a12, d.a21, d.a22, d.g0x, d.g1x, d.g0v, d.g1v,
+                      np.ascontiguousarray(fb.Bm), np.ascontiguousarray(fb.Cm), np.ascontiguousarray(fb.D))
+        else:
+            e, Bm, Cm, D = fp["no_fb"]
+            fbargs = (False, e, e, e, e, e, e, e, e, Bm, Cm, D)
+        mom_state = np.array([fp["mom"]["ke_max"] if fp["mom"] is not None else 0.0])
+        res = _loop.run_samples(
+            k, k_stop, N, float(self.opts.step), int(self.opts.rigid_substeps), times,
+            pk.I, pk.F, pk.work, pk.scratch, q, v,
+            U3, k0, self.n_free, self.i_root, fp["wr_kb"], fp["wr_p"], fp["wr_c0"],
+            *fbargs, eta, etad, u_prev,
+            bool(passive), fp["k_axis"], fp["c_axis"],
+            fp["gp_i"], fp["gp_kp"], fp["gp_kd"], fp["gp_ref0"], fp["gp_ang"], fp["gp_rate"],
+            fp["at_kp"], fp["at_kd"], fp["at_RcT"], fp["root_rows"], bool(has_ctrl),
+            fp["needs_kin"], fp["rec_kind"], fp["rec_col"], fp["rec_idx"], fp["rec_r0"], fp["rec_pt"],
+            fp["rec_extra"], out,
+            fp["lock_mid"], fp["lock_fixed"], fp["lock_proper"], LOCK_MEASURE, fp["disp_r0"], fp["disp_lim"],
+            fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
+            bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
+            fp["env_on"], fp["P_env"], env_acc)
+        if fp["mom"] is not None:
+            fp["mom"]["ke_max"] = float(mom_state[0])
+        return res
 
     # -- validity envelope: where the method's approximations hold ----------------------------------
     def _envelope_plan(self) -> np.ndarray:

@@ -87,7 +87,7 @@ def test_momentum_monitor_catches_a_rigid_integration_that_leaks(monkeypatch):
 
     monkeypatch.setattr(simmod.rb, "step_rk4", leaky)
     with pytest.raises(SimulationFailed, match="angular momentum drifted") as e:
-        Simulator(sc).run(progress=False)
+        Simulator(sc).run(progress=False, loop="python")     # (the compiled loop: tests/test_loop.py)
     assert e.value.where == "rigid tree" and e.value.time < sc.solver.duration
 
 
@@ -143,4 +143,4 @@ def test_energy_monitor_catches_an_integration_that_gains_energy(monkeypatch):
     monkeypatch.setattr(simmod, "MOMENTUM_TOL", 1e9)          # let energy be the witness
     monkeypatch.setattr(simmod.rb, "step_rk4", pumping)
     with pytest.raises(SimulationFailed, match="rigid energy grew"):
-        Simulator(sc).run(progress=False)
+        Simulator(sc).run(progress=False, loop="python")

@@ -183,13 +183,71 @@ def _port_motion(pmap: BodyMap, imap: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return Jd, W
 
 
+class _Static:
+    """What a merge does not owe to the angles, computed once per system (:func:`_static`):
+    the layout, and each body's matrices split by the layout. The independent-independent blocks
+    of every body's M and K scatter into constant parts ``M0``, ``K0`` (with the springs in
+    ``K0s``); a mode update adds only the coupling blocks through the dependent coordinates."""
+    __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord")
+
+    def __init__(self, system: System):
+        self.offsets, self.theta_index, self.nx = layout(system)
+        nx = self.nx
+        self.M0 = np.zeros((nx, nx))
+        self.K0 = np.zeros((nx, nx))
+        self.blocks = [None] * system.n_bodies
+        for b in system.order:
+            comp = system.comps[b]
+            start, I, D = self.offsets[b]
+            sl = slice(start, start + len(I))
+            mats = [comp.M] + ([] if comp.rigid else [comp.K])
+            self.M0[sl, sl] += comp.M[np.ix_(I, I)]
+            if not comp.rigid:
+                self.K0[sl, sl] += comp.K[np.ix_(I, I)]
+            self.blocks[b] = [(A[np.ix_(I, D)], A[np.ix_(D, D)]) for A in mats] if len(D) else []
+        self.K0s = self.K0.copy()
+        for hd in system.hinges:
+            for a in np.flatnonzero(hd.free):
+                i = self.theta_index[hd.free_index[a]]
+                self.K0s[i, i] += hd.stiffness[a]
+        # rigid motions (rigid_body_motions, rigid_basis): the transports of the hinges' port and
+        # inboard points, and each body's independent coordinates of a unit rigid motion
+        self.T_port = [transport(system.comps[hd.p_body].interface_points[hd.port]) for hd in system.hinges]
+        self.T_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard]) for hd in system.hinges]
+        self.T_coord = [body_coordinates_of_rigid_motion(c, np.eye(6))[self.offsets[b][1]]
+                        for b, c in enumerate(system.comps)]
+
+
+def _static(system: System) -> _Static:
+    st = getattr(system, "_merge_static", None)
+    if st is None:
+        st = _Static(system)
+        object.__setattr__(system, "_merge_static", st)     # a cache on the frozen system
+    return st
+
+
+def _add_coupling(out, start, n_indep, J, V, A_ID, A_DD) -> None:
+    """``out += L^T A L - (its independent block)``: the blocks through the dependent coordinates."""
+    s = slice(start, start + n_indep)
+    B = A_ID @ V
+    out[s, J] += B
+    out[J, s] += B.T
+    out[J[:, None], J] += V.T @ A_DD @ V
+
+
 def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
           check: bool = True) -> Merged:
-    """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles)."""
+    """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles).
+
+    The layout and the independent blocks are the system's (:class:`_Static`, computed at the
+    first merge); each merge adds the angle-dependent coupling blocks of the bodies' inboard
+    interfaces: the same sums as ``sum_b L_b^T M_b L_b`` (:meth:`BodyMap.congruence`)."""
     angles = system.initial_angles() if angles is None else np.asarray(angles, float).reshape(-1, 3)
-    offsets, theta_index, nx = layout(system)
+    st = _static(system)
+    offsets, theta_index, nx = st.offsets, st.theta_index, st.nx
     L = [None] * system.n_bodies
     C_qp = [None] * len(system.hinges)
+    Qi = [None] * len(system.hinges)
     none = np.zeros(0, dtype=int)
     for b in system.order:
         comp = system.comps[b]
@@ -207,8 +265,9 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         V = _block6(C) @ W                                    # p port motion in the q frame
         free = np.flatnonzero(hd.free)
         if len(free):
+            Qi[h] = Qi_matrix(hd.axes, angles[h])
             G = np.zeros((6, len(free)))
-            G[3:] = hd.q_triad @ Qi_matrix(hd.axes, angles[h])[:, free]
+            G[3:] = hd.q_triad @ Qi[h][:, free]
             J = np.concatenate([J, theta_index[hd.free_index[free]]])
             V = np.hstack([V, G])
         if comp.rigid:
@@ -216,26 +275,28 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             V = transport(-comp.interface_points[hd.inboard]) @ V
         L[b] = BodyMap(comp.n, nx, indep, start, dep, J, V)
 
-    M = np.zeros((nx, nx))
-    K = np.zeros((nx, nx))
+    M = st.M0.copy()
+    K = (st.K0s if springs else st.K0).copy()
     for b in range(system.n_bodies):
-        L[b].congruence(system.comps[b].M, M)
-        if not system.comps[b].rigid:
-            L[b].congruence(system.comps[b].K, K)
+        blocks = st.blocks[b]
+        if not blocks:
+            continue
+        Lb = L[b]
+        _add_coupling(M, Lb.start, len(Lb.indep), Lb.J, Lb.V, *blocks[0])
+        if len(blocks) > 1:
+            _add_coupling(K, Lb.start, len(Lb.indep), Lb.J, Lb.V, *blocks[1])
     M = 0.5 * (M + M.T)
     K = 0.5 * (K + K.T)
-    if springs:
-        for hd in system.hinges:
-            for a in np.flatnonzero(hd.free):
-                K[theta_index[hd.free_index[a]], theta_index[hd.free_index[a]]] += hd.stiffness[a]
-    R = rigid_basis(system, offsets, theta_index, nx, angles)
+    R = rigid_basis(system, offsets, theta_index, nx, angles, C_qp, Qi)
     return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs)
 
 
-def rigid_body_motions(system: System, angles: np.ndarray) -> list[np.ndarray]:
+def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None) -> list[np.ndarray]:
     """Linearised rigid motion of each body: (6, 6 + n_free) per body, [u, theta] at its
     component origin in its component frame, for unit root motions (6, at the root origin in
-    the root frame) and unit rotations of each free gimbal axis."""
+    the root frame) and unit rotations of each free gimbal axis. ``C_qp``, ``Qi``: the hinges'
+    rotations and Qi matrices at ``angles`` if the caller has them."""
+    st = _static(system)
     nr = 6 + system.n_free
     mot = [None] * system.n_bodies
     root = np.zeros((6, nr))
@@ -244,12 +305,14 @@ def rigid_body_motions(system: System, angles: np.ndarray) -> list[np.ndarray]:
     for b in system.order[1:]:
         h = system.hinge_of[b]
         hd = system.hinges[h]
-        pcomp, comp = system.comps[hd.p_body], system.comps[b]
-        m_q = _block6(hinge_rotation(system, h, angles[h])) @ (transport(pcomp.interface_points[hd.port]) @ mot[hd.p_body])
+        C = hinge_rotation(system, h, angles[h]) if C_qp is None else C_qp[h]
+        m_p = st.T_port[h] @ mot[hd.p_body]                # the p body's port motion
+        m_q = np.vstack([C @ m_p[:3], C @ m_p[3:]])         # in the q frame
         free = np.flatnonzero(hd.free)
         if len(free):
-            m_q[3:, 6 + hd.free_index[free]] += hd.q_triad @ Qi_matrix(hd.axes, angles[h])[:, free]
-        mot[b] = transport(-comp.interface_points[hd.inboard]) @ m_q
+            Q = Qi_matrix(hd.axes, angles[h]) if Qi is None or Qi[h] is None else Qi[h]
+            m_q[3:, 6 + hd.free_index[free]] += hd.q_triad @ Q[:, free]
+        mot[b] = st.T_in[h] @ m_q
     return mot
 
 
@@ -264,14 +327,14 @@ def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
     return z
 
 
-def rigid_basis(system: System, offsets, theta_index, nx, angles) -> np.ndarray:
+def rigid_basis(system: System, offsets, theta_index, nx, angles, C_qp=None, Qi=None) -> np.ndarray:
     """(nx, 6 + n_free) linearised rigid modes in merged coordinates."""
     nr = 6 + system.n_free
     R = np.zeros((nx, nr))
-    mot = rigid_body_motions(system, angles)
+    mot = rigid_body_motions(system, angles, C_qp, Qi)
+    T = _static(system).T_coord
     for b in system.order:
-        z = body_coordinates_of_rigid_motion(system.comps[b], mot[b])
         start, indep, _ = offsets[b]
-        R[start:start + len(indep)] = z[indep]
+        R[start:start + len(indep)] = T[b] @ mot[b]
     R[theta_index, 6:] = np.eye(system.n_free)
     return R

@@ -27,6 +27,10 @@ class ModeError(RuntimeError):
     pass
 
 
+#: complements up to this dimension are solved completely (then sliced): faster than a subset
+FULL_EIG_MAX = 200
+
+
 @dataclass(frozen=True)
 class SystemModes:
     """omega : (n_modes,) rad/s flexible frequencies computed (all, or those up to the cutoff
@@ -92,16 +96,29 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     if n == 0:
         return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z * dsc[:, None],
                            (np.zeros((0, 0)), False), True)
-    complete = True
-    if subset and count is None and cutoff_hz is not None:
-        hi = (2 * np.pi * cutoff_hz * 1.5) ** 2 + 1.0
-        lam, V = sla.eigh(Kz, Mz, subset_by_value=(-np.inf, hi), driver="gvx")
-        complete = False
-    elif subset and count is not None:
-        lam, V = sla.eigh(Kz, Mz, subset_by_index=(0, min(n - 1, count)), driver="gvx")
-        complete = False
+    # standard form through the Cholesky factor of Mz (what LAPACK's generalised drivers do
+    # internally). Below FULL_EIG_MAX the complete divide-and-conquer solution is faster than
+    # the subset drivers (54-dimensional complement of paper-tree-slew: 0.8 ms against 1.6 ms
+    # for the first third by RRR, 1.2 ms by generalised bisection), and the subset is sliced
+    Lm = np.linalg.cholesky(Mz)
+    A = sla.solve_triangular(Lm, sla.solve_triangular(Lm, Kz, lower=True).T, lower=True)
+    A = 0.5 * (A + A.T)
+    want_value = subset and count is None and cutoff_hz is not None
+    want_index = subset and count is not None
+    hi = (2 * np.pi * cutoff_hz * 1.5) ** 2 + 1.0 if want_value else np.inf
+    if n <= FULL_EIG_MAX or not (want_value or want_index):
+        lam, W = np.linalg.eigh(A)
+        if want_value:
+            keep = int(np.searchsorted(lam, hi, side="right"))
+            lam, W = lam[:keep], W[:, :keep]
+        elif want_index:
+            lam, W = lam[:min(n - 1, count) + 1], W[:, :min(n - 1, count) + 1]
+    elif want_value:
+        lam, W = sla.eigh(A, subset_by_value=(-np.inf, hi), driver="evr")
     else:
-        lam, V = sla.eigh(Kz, Mz)
+        lam, W = sla.eigh(A, subset_by_index=(0, min(n - 1, count)), driver="evr")
+    complete = not (want_value or want_index)
+    V = sla.solve_triangular(Lm, W, lower=True, trans="T")
     d = np.diag(Mz)
     lam_max = max(float(lam[-1]) if complete and len(lam) else 0.0,
                   float(np.max(np.diag(Kz) / d)) if np.all(d > 0) else 0.0)

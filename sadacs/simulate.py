@@ -182,7 +182,11 @@ class Simulator:
 
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
-                 mode_updates: bool | None = None, flexible: bool = True):
+                 mode_updates: bool | None = None, flexible: bool = True, mode_cache: dict | None = None):
+        """``system``: a built system of this scenario (else built here). ``mode_cache``: a dict
+        of flexible models to share with other simulators of the same plant (same
+        :func:`plant_key`: their FB at a configuration is identical), e.g. the points of a
+        gain sweep; else this simulator's own."""
         t0 = time.perf_counter()
         self.sc = sc = scenario
         self.system = system or build_system(sc, cache_dir)
@@ -210,7 +214,7 @@ class Simulator:
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         self._open_loop()
         self.flexible = s.flexible and flexible and sc.solver.flexible
-        self.mode_cache: dict = {}
+        self.mode_cache: dict = {} if mode_cache is None else mode_cache
         self.fb: FlexibleModel | None = None
         if self.flexible:
             self.fb = self.flexible_at(s.initial_angles())
@@ -1001,6 +1005,30 @@ def _progress(n, progress):
     except ImportError:  # pragma: no cover
         return None
     return tqdm(total=n, unit="step", mininterval=0.5, leave=False)
+
+
+def plant_key(sc: Scenario) -> str:
+    """A digest of everything the flexible plant of a scenario depends on (its system, its FB at
+    every configuration, the input and output layouts): the scenario less what only the open
+    loop and the sampled controllers use (load profiles and vectors, sampled gains and commands,
+    the attitude set point, the duration, the reference's settings), plus the content of the
+    files it reads. Two scenarios with one key can share a system and a mode cache."""
+    import hashlib
+    import json
+    from .scenario import file_digests
+    d = sc.model_dump(mode="json")
+    d["solver"].pop("duration", None)
+    for k in ("reference", "variants", "name", "description"):
+        d.pop(k, None)
+    for ld in d.get("loads") or []:
+        for k in ("profile", "vector", "name"):
+            ld.pop(k, None)
+    for c in d.get("controllers") or []:
+        if c.get("kind") in ("attitude_pd", "inverse_inertia") or (c.get("kind") == "gimbal_pd" and c.get("sampled", True)):
+            for k in ("kp", "kd", "command", "attitude", "name"):
+                c.pop(k, None)
+    d["files"] = file_digests(sc)
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def simulate(scenario: Scenario, cache_dir=None, progress=None, **kw) -> SimulationResult:

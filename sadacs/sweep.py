@@ -130,12 +130,34 @@ def points(path, vary, overrides=(), variant=None) -> list[list[str]]:
     return [ov for ov, _ in _points(path, vary, overrides, variant)]
 
 
+#: plants shared by the points of sweeps in this process (a worker keeps its own): plant_key ->
+#: (system, mode cache); the few most recent
+_PLANTS: dict = {}
+_PLANTS_MAX = 4
+
+
+def _simulator(sc, cache_dir):
+    """A simulator of ``sc`` on a shared plant: the points of a sweep that vary only loads,
+    sampled gains, commands or the duration (one :func:`sadacs.simulate.plant_key`) share the
+    built system and the flexible models already computed (no reduction, merge or
+    eigensolution for a configuration seen by an earlier point)."""
+    from .simulate import Simulator, plant_key
+    from .system import build_system
+    key = plant_key(sc)
+    hit = _PLANTS.pop(key, None)
+    if hit is None:
+        hit = (build_system(sc, cache_dir), {})
+    _PLANTS[key] = hit
+    while len(_PLANTS) > _PLANTS_MAX:
+        _PLANTS.pop(next(iter(_PLANTS)))
+    return Simulator(sc, cache_dir, system=hit[0], mode_cache=hit[1])
+
+
 def run_point(path, overrides, variant, cache_dir=None) -> dict:
     """One sweep point: the fast solver, summarised."""
-    from .simulate import simulate
     sc = load_scenario(path, overrides, variant)
     try:
-        r = simulate(sc, cache_dir, progress=False)
+        r = _simulator(sc, cache_dir).run(progress=False)
     except RuntimeError as e:        # a diverged point is a result, not a crash of the sweep
         return {"status": f"failed: {e}"}
     row = {"status": "ok"}

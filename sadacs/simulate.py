@@ -168,6 +168,8 @@ ENERGY_GROWTH = 0.05
 #: 0.231), 0.0503 (0.347), 0.0835 (0.462): it passes 5 % at a ratio of 0.346. The warning starts
 #: a little before, at 0.3 (error ~4 %)
 ENVELOPE_RATE_RATIO = 0.3
+#: flexible models kept in a shared (sweep) mode cache, oldest dropped first
+SHARED_MODES_MAX = 64
 #: flexible rotations (rad) of a gimbal angle beyond which the small-rotation (linear) flexible
 #: model loses accuracy at the percent level (theta^2 / 6 > 0.2 %)
 ENVELOPE_FLEX_ROTATION = 0.1
@@ -182,11 +184,13 @@ class Simulator:
 
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
-                 mode_updates: bool | None = None, flexible: bool = True, mode_cache: dict | None = None):
-        """``system``: a built system of this scenario (else built here). ``mode_cache``: a dict
-        of flexible models to share with other simulators of the same plant (same
-        :func:`plant_key`: their FB at a configuration is identical), e.g. the points of a
-        gain sweep; else this simulator's own."""
+                 mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None):
+        """``system``: a built system of this scenario (else built here). ``shared_modes``: a
+        dict of flexible models by exact configuration, shared with other simulators of the same
+        plant (same :func:`plant_key`: their FB at a configuration is identical), e.g. the points
+        of a gain sweep, which all start at the same configuration. Exact keys, so a shared entry
+        gives the FB this simulator would compute (the own cache, by rounded angles, is not
+        shared: it would make a run's result depend on what ran before it)."""
         t0 = time.perf_counter()
         self.sc = sc = scenario
         self.system = system or build_system(sc, cache_dir)
@@ -214,7 +218,8 @@ class Simulator:
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         self._open_loop()
         self.flexible = s.flexible and flexible and sc.solver.flexible
-        self.mode_cache: dict = {} if mode_cache is None else mode_cache
+        self.mode_cache: dict = {}
+        self.shared_modes = shared_modes
         self.fb: FlexibleModel | None = None
         if self.flexible:
             self.fb = self.flexible_at(s.initial_angles())
@@ -317,6 +322,14 @@ class Simulator:
         if hit is not None:
             self.counters["mode_cache_hits"] += 1
             return hit
+        exact = None
+        if self.shared_modes is not None:
+            exact = np.asarray(angles, float).tobytes()
+            hit = self.shared_modes.get(exact)
+            if hit is not None:
+                self.counters["mode_cache_hits"] += 1
+                self.mode_cache[key] = hit
+                return hit
         # merged models are small dense problems: one BLAS thread is faster than several
         # (and much faster on a loaded machine)
         with _blas_controller().limit(limits=1, user_api="blas"):
@@ -329,6 +342,10 @@ class Simulator:
             fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
                                 self.opts.modal_damping, self.residual, axis_damping=self.c_axis)
         self.mode_cache[key] = fb
+        if exact is not None:
+            self.shared_modes[exact] = fb
+            while len(self.shared_modes) > SHARED_MODES_MAX:
+                self.shared_modes.pop(next(iter(self.shared_modes)))
         return fb
 
     # -- open-loop inputs as functions of time ----------------------------------------------------

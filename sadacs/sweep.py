@@ -131,7 +131,7 @@ def points(path, vary, overrides=(), variant=None) -> list[list[str]]:
 
 
 #: plants shared by the points of sweeps in this process (a worker keeps its own): plant_key ->
-#: (system, mode cache); the few most recent
+#: (system, flexible models by exact configuration); the few most recent
 _PLANTS: dict = {}
 _PLANTS_MAX = 4
 
@@ -139,8 +139,8 @@ _PLANTS_MAX = 4
 def _simulator(sc, cache_dir):
     """A simulator of ``sc`` on a shared plant: the points of a sweep that vary only loads,
     sampled gains, commands or the duration (one :func:`sadacs.simulate.plant_key`) share the
-    built system and the flexible models already computed (no reduction, merge or
-    eigensolution for a configuration seen by an earlier point)."""
+    built system and the flexible models of configurations an earlier point computed exactly
+    (the initial one at least): each point's result is the one a run of its own gives."""
     from .simulate import Simulator, plant_key
     from .system import build_system
     key = plant_key(sc)
@@ -150,7 +150,7 @@ def _simulator(sc, cache_dir):
     _PLANTS[key] = hit
     while len(_PLANTS) > _PLANTS_MAX:
         _PLANTS.pop(next(iter(_PLANTS)))
-    return Simulator(sc, cache_dir, system=hit[0], mode_cache=hit[1])
+    return Simulator(sc, cache_dir, system=hit[0], shared_modes=hit[1])
 
 
 def run_point(path, overrides, variant, cache_dir=None) -> dict:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from sadacs.scenario import ScenarioError
+from sadacs.scenario import ScenarioError, load_scenario
 from sadacs.sweep import parse_vary, sweep
 
 from .test_scenario import HUB_PLATE
@@ -60,7 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FAST = ["solver.duration=0.05"]                                          # ~0.02 s a point
 SLOW = ["solver.duration=0.5", "solver.step=2e-4", "reference.step=2e-4"]  # ~0.7 s a point
 VARY4 = "loads.0.profile.peak=[10.0, 20.0, 30.0, 40.0]"
-TIMING = ("setup_s", "loop_s")
+TIMING = ("setup_s", "loop_s", "eigensolutions")   # eigensolutions: the plant cache a process shares between points
 
 
 def _cmd(out, *extra, overrides=SLOW, vary=(VARY4,)):
@@ -267,3 +267,27 @@ def test_a_sweep_on_a_dask_scheduler_journals_each_point_as_it_completes(tmp_pat
         _same_table(s.table(), local)
     finally:
         s.close()
+
+
+def test_points_of_one_plant_share_it_and_give_the_rows_of_separate_runs():
+    """Gain and load variants share the system and exact-configuration flexible models (plant_key); what changes the
+    plant (an analog servo's gain is a hinge stiffness, the cutoff) does not share it; a shared
+    plant gives the same row as a run of its own, with fewer eigensolutions."""
+    from sadacs import sweep as sw
+    from sadacs.simulate import plant_key, simulate
+    cls = "comparisons/scenarios/closed-loop-slew.toml"
+    spin = "comparisons/scenarios/spin-up-beam.toml"
+    base = load_scenario(cls, ["solver.duration=3"], "ci")
+    same = [["controllers.0.kp=150", "solver.duration=4"], ["controllers.1.kd=10"]]
+    for ov in same:
+        assert plant_key(load_scenario(cls, ov, "ci")) == plant_key(base), ov
+    assert plant_key(load_scenario(cls, ["solver.cutoff_hz=5"], "ci")) != plant_key(base)
+    s0 = load_scenario(spin, [], "ci")
+    assert plant_key(load_scenario(spin, ["controllers.spin.kp=2e6"], "ci")) != plant_key(s0)   # analog servo
+    sw._PLANTS.clear()
+    ovs = [["solver.duration=3", f"controllers.0.kp={kp}"] for kp in (250.0, 300.0, 350.0)]
+    rows = [sw.run_point(cls, ov, "ci") for ov in ovs]
+    assert len(sw._PLANTS) == 1 and rows[-1]["eigensolutions"] < rows[0]["eigensolutions"]
+    alone = simulate(load_scenario(cls, ovs[-1], "ci"), progress=False)
+    for j, c in enumerate(alone.columns):
+        assert rows[-1][f"{c}.final"] == float(alone.data[-1, j])          # the same run, to the bit

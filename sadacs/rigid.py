@@ -531,7 +531,7 @@ def _add_fext(I, F, fext, W, nl, nb_, col, sign):
 def _aba_core(I, F, th, v, tau, fext, has_fext, W, out):
     nl = v.shape[0] - 5
     _kin(I, F, th, v, W, nl, True)
-    tmp = np.empty(6)
+    tmp = W[0, _UD:_UD + 6]         # scratch (columns the serial kernels do not use otherwise)
     for i in range(nl):
         m = F[i, _F_M]
         if m > 0.0:
@@ -805,6 +805,8 @@ def _fk_core(I, F, q, v, with_vel, W, Rout, pout, twist):
     R0[2, 2] = 1 - 2 * (x * x + y * y)
     Rrb = np.empty((3, 3))
     prb = np.empty(3)
+    w = np.empty(3)
+    u = np.empty(3)
     for b in range(nb_):
         L = I[nl + b, 0]
         for r in range(3):
@@ -828,8 +830,6 @@ def _fk_core(I, F, q, v, with_vel, W, Rout, pout, twist):
                     s += R0[r, k] * Rrb[k, c]
                 Rout[b, r, c] = s
         if with_vel:
-            w = np.empty(3)
-            u = np.empty(3)
             for k in range(3):
                 w[k] = W[L, _V + k]
             # velocity of the body origin = v_O + w x p
@@ -914,9 +914,10 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
     velocity, 9 stage angles, 10 stage tau, 11 stage phi, 12-13 K_phi / K_r (4 x 3 each)."""
     nv = v.shape[0]
     nf = nv - 6
-    R0 = np.empty((3, 3))
-    E = np.empty((3, 3))
-    Rs = np.empty((3, 3))
+    S3 = np.empty((3, 3, 3))        # one allocation per step: R0, exp(phi), R0 exp(phi)
+    R0 = S3[0]
+    E = S3[1]
+    Rs = S3[2]
     _quat_to_R(q, R0)
     for st in range(4):
         if st == 0:

@@ -3,7 +3,8 @@ numba call between segment boundaries.
 
 One call advances the sampled-data frame of ``simulate`` (paper fig. 4) sample after sample:
 
-1. total motion at the sample (FB outputs ``y = Cm eta + D u_prev``, ``y_dot = Cm eta_dot``),
+1. total motion at the sample (FB outputs ``y = Cm eta + D u_prev``, ``y_dot = Cm eta_dot +
+   D u_rate``, u_prev and u_rate the input and its slope just before the sample),
    recorded for every requested channel (rigid forward kinematics plus the flexible part);
 2. the run-time monitor (gimbal lock, elastic deflection), the momentum/energy bounds of a
    scene without external loads and the envelope indicators;
@@ -40,13 +41,15 @@ _JIT = dict(cache=True, error_model="numpy")
 
 
 @nb.njit(**_JIT)
-def _outputs(has_fb, Cm, D, eta, etad, u_prev, y, yd):
-    """y = Cm eta + D u_prev, yd = Cm etad (zero without a FB)."""
+def _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm):
+    """y = Cm eta + D u_prev, yd = Cm etad + D u_rate (eq 23 and its rate), ydm = Cm etad
+    (zero without a FB)."""
     n_out = y.shape[0]
     if not has_fb:
         for i in range(n_out):
             y[i] = 0.0
             yd[i] = 0.0
+            ydm[i] = 0.0
         return
     r = eta.shape[0]
     n_in = u_prev.shape[0]
@@ -57,10 +60,13 @@ def _outputs(has_fb, Cm, D, eta, etad, u_prev, y, yd):
             s += Cm[i, j] * eta[j]
             sd += Cm[i, j] * etad[j]
         s2 = 0.0
+        sd2 = 0.0
         for j in range(n_in):
             s2 += D[i, j] * u_prev[j]
+            sd2 += D[i, j] * u_rate[j]
         y[i] = s + s2
-        yd[i] = sd
+        yd[i] = sd + sd2
+        ydm[i] = sd
 
 
 @nb.njit(**_JIT)
@@ -114,7 +120,7 @@ def _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_
 def run_samples(k_first, k_stop, N, h, nsub, times,
                 I, F, W, Z, q, v,
                 U3, k0, nf, ir, wr_kb, wr_p, wr_c0,
-                has_fb, a11, a12, a21, a22, g0x, g1x, g0v, g1v, Bm, Cm, D, eta, etad, u_prev,
+                has_fb, a11, a12, a21, a22, g0x, g1x, g0v, g1v, Bm, Cm, D, eta, etad, u_prev, u_rate,
                 passive, k_axis, c_axis,
                 gp_i, gp_kp, gp_kd, gp_ref0, gp_ang, gp_rate,
                 at_kp, at_kd, at_RcT, root_rows, has_ctrl,
@@ -124,7 +130,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 updates_enabled, merge_free, thr,
                 env_on, P_env, env):
     """Samples k_first .. k_stop - 1 (sample N only records). Mutates q, v, eta, etad, u_prev,
-    out, mom_state (ke_max), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
+    u_rate, out, mom_state (ke_max), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
     code says why it returned (module constants) and k at which sample."""
     nv = v.shape[0]
     nw = wr_p.shape[0]
@@ -134,6 +140,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
     nbod = I.shape[0] - (nf + 1)          # I: link rows (1 + nf), then body rows
     y = np.empty(n_out)
     yd = np.empty(n_out)
+    ydm = np.empty(n_out)
     Rk = np.empty((nbod, 3, 3))
     pk = np.empty((nbod, 3))
     tw = np.empty((nbod, 6))
@@ -166,7 +173,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
     steps = 0
     for k in range(k_first, k_stop):
         # 1. total motion, recorded
-        _outputs(has_fb, Cm, D, eta, etad, u_prev, y, yd)
+        _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm)
         _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_idx, rec_r0, rec_pt,
                 rec_extra, out[k], tmp)
         # 2. monitor
@@ -243,7 +250,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
         if passive:
             for i in range(nf):
                 y_f[i] = y[i]
-                yd_f[i] = yd[i]
+                yd_f[i] = ydm[i]          # (not the residual's rate: see Simulator.run)
                 sp_a[i] = -k_axis[i] * q[7 + i] - c_axis[i] * v[6 + i]
         # 4. rigid tree
         for s in range(nsub):
@@ -315,6 +322,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 etad[m] = etad_n[m]
             for i in range(n_in):
                 u_prev[i] = u_b[i]
+                u_rate[i] = (u_b[i] - u_a[i]) / h
         steps += 1
         # 6. finite? mode update due?
         tot = q[3]

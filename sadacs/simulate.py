@@ -469,6 +469,7 @@ class Simulator:
         eta_n, etad_n = np.zeros(r), np.zeros(r)
         out = np.empty((N + 1, len(self.columns)))
         u_prev = np.zeros(self.n_in)         # total input held just before the current sample
+        u_rate = np.zeros(self.n_in)         # its slope there (the FOH of the last step)
         nb_, nv = self.packed.nb, self.packed.nv
         nf, ir = self.n_free, self.i_root
         taus = np.zeros((3, nv))
@@ -479,6 +480,7 @@ class Simulator:
         updates = []
         bar = _progress(N, progress)
         y = np.zeros(self.n_out)
+        ydm = np.zeros(self.n_out)
         yd = np.zeros(self.n_out)
         passive = any(np.any(hd.stiffness[hd.free] > 0) or np.any(hd.damping[hd.free] > 0) for hd in s.hinges)
         has_ctrl = self.has_sampled_control
@@ -542,7 +544,8 @@ class Simulator:
                 if k_stop == N:
                     k_stop = N + 1
                 code, kk, nsteps = self._run_kernel(fast, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad,
-                                                    u_prev, passive, has_ctrl, merge_free, thr, env_acc, out)
+                                                    u_prev, u_rate, passive, has_ctrl, merge_free, thr, env_acc,
+                                                    out)
                 self.counters["steps"] += nsteps
                 self.counters["rhs_evals"] += 4 * nsub * nsteps
                 if bar is not None:
@@ -564,8 +567,11 @@ class Simulator:
                 k = kk
                 continue
             if fb is not None:
+                # eq 23 for displacements and rates: the residual of the input just before t_k
+                # (what the structure carries at t_k) and its slope (the FOH of the last step)
                 y = fb.Cm @ eta + fb.D @ u_prev
-                yd = fb.Cm @ etad
+                ydm = fb.Cm @ etad
+                yd = ydm + fb.D @ u_rate
             self._record(out[k], q, v, y, yd)
             bad = self._monitor(watch, q, y)
             if bad is None and mom is not None and (k % MOMENTUM_EVERY == 0 or k == N):
@@ -588,10 +594,11 @@ class Simulator:
                 # and the energy exchanged with the FB are second order in the step (a held
                 # -k y(t_k) lags by h/2: measured 2.1 % energy loss in 1000 s at h = 10 ms, first
                 # order); the damper part is held
-                y_f, yd_f = y[:nf].copy(), yd[:nf].copy()
-                # (its residual part D u_prev is held: extrapolating it with u_dot = -k theta_dot
-                # would close the loop -k D explicitly, unstable where k D ~ 1, e.g. spin-up-beam's
-                # 1e6 N m/rad servo on 1e-6 rad/(N m) of residual flexibility)
+                y_f, yd_f = y[:nf].copy(), ydm[:nf].copy()
+                # (its residual part D u_prev is held, without its rate D u_rate: extrapolating it
+                # with u_dot = -k theta_dot would close the loop -k D explicitly, unstable where
+                # k D ~ 1, e.g. spin-up-beam's 1e6 N m/rad servo on 1e-6 rad/(N m) of residual
+                # flexibility)
                 sp_a = self._spring_rigid(q, v)
 
                 def u_stage(t0):
@@ -618,6 +625,7 @@ class Simulator:
                     step_modal(fb.discretized(h), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                     eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                     u_prev = u_b
+                    u_rate = (u_b - u_a) / h
             else:
                 edges = [times[k]] + seg_ends[k] + [times[k + 1]]
                 for a, b in zip(edges[:-1], edges[1:]):
@@ -638,7 +646,8 @@ class Simulator:
                         step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                         eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                         u_prev = u_b
-            u_prev = np.array(u_prev)          # (the compiled loop writes it in place)
+                        u_rate = (u_b - u_a) / (b - a)
+            u_prev, u_rate = np.array(u_prev), np.array(u_rate)     # (the compiled loop writes them in place)
             self.counters["steps"] += 1
             if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
                 raise failed(k, times[k + 1], "state", "non-finite state (the run diverged). " + self._divergence_hint())
@@ -724,7 +733,7 @@ class Simulator:
             ang[j], rate[j] = cmds[i][0], cmds[i][1]
         return ang, rate
 
-    def _run_kernel(self, fp, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad, u_prev, passive,
+    def _run_kernel(self, fp, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad, u_prev, u_rate, passive,
                     has_ctrl, merge_free, thr, env_acc, out):
         pk = self.packed
         if fb is not None:
@@ -739,7 +748,7 @@ class Simulator:
             k, k_stop, N, float(self.opts.step), int(self.opts.rigid_substeps), times,
             pk.I, pk.F, pk.work, pk.scratch, q, v,
             U3, k0, self.n_free, self.i_root, fp["wr_kb"], fp["wr_p"], fp["wr_c0"],
-            *fbargs, eta, etad, u_prev,
+            *fbargs, eta, etad, u_prev, u_rate,
             bool(passive), fp["k_axis"], fp["c_axis"],
             fp["gp_i"], fp["gp_kp"], fp["gp_kd"], fp["gp_ref0"], fp["gp_ang"], fp["gp_rate"],
             fp["at_kp"], fp["at_kd"], fp["at_RcT"], fp["root_rows"], bool(has_ctrl),

@@ -143,3 +143,18 @@ def test_compiled_loop_is_reentrant_and_reuses_the_mode_cache():
     assert np.array_equal(r1.data, r2.data) and r1.counters["mode_updates"] > 0
     assert r2.counters["mode_updates"] == r1.counters["mode_updates"] == r2.counters["mode_cache_hits"]
     assert r2.counters["eigensolutions"] == sim._setup_counters["eigensolutions"]
+
+
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_rate_outputs_carry_the_residual_rate_eq23(loop):
+    """eq 23 for rates: the hinge rate is the time derivative of the hinge angle, residual part
+    included (``D u_dot``, the FOH slope of the input). On the spin-up beam (a 1e6 N m/rad servo
+    whose residual flexible angle follows the spin-up) the central difference of the angle
+    matches the rate to 5e-6 of its rms (the difference's own O(h^2) error); without the
+    residual's rate they differ by 5e-3."""
+    sc = load_scenario(f"{LIB}/spin-up-beam.toml", [], "ci")
+    r = Simulator(sc).run(progress=False, loop=loop)
+    ang, rate = r.column("hinge.hub.angle3"), r.column("hinge.hub.rate3")
+    h = r.t[1] - r.t[0]
+    mismatch = (ang[2:] - ang[:-2]) / (2 * h) - rate[1:-1]
+    assert np.sqrt(np.mean(mismatch ** 2)) < 1e-4 * np.sqrt(np.mean(rate ** 2))

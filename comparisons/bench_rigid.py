@@ -211,7 +211,7 @@ def write_report(rows, out_dir: Path, repeats, n_batch, load_before, load_after,
         f"* Effective parallel speedup the machine offered, probed at the start of the run (GIL-free "
         f"integer busy loop on {nt} threads vs 1; ideal {nt}): **{probe:.2f}x**"
         + ("; other processes were using the CPUs. " if probe < 0.8 * nt else ". ")
-        + f"The threaded batch itself reached "
+        + "The threaded batch itself reached "
         + ", ".join(f"{r['batch_1thread_ns_per_state'] / r['batch_ns_per_state']:.2f}x" for r in rows)
         + " over one thread: this floating-point and load/store-heavy kernel scales much less than the "
         "integer probe on these vCPUs (with two raw threads on 20,000 states we measured ~1.3x), which "
@@ -231,7 +231,7 @@ def write_report(rows, out_dir: Path, repeats, n_batch, load_before, load_after,
         + " over the single-state kernel (column 'scalar kernel'); the runtime alias checks and the "
         "memory traffic between its many short vector loops limit the gain below the 4x of AVX2.",
         "* Single call = compiled kernel (the 'scalar kernel' column) + Python overhead (the rest).",
-        f"* Accuracy of what was timed: relative difference to pinocchio.aba "
+        "* Accuracy of what was timed: relative difference to pinocchio.aba "
         + ", ".join(f"{r['rel_err_vs_pinocchio']:.1e}" for r in rows)
         + "; batch vs single "
         + ", ".join(f"{r['rel_err_batch_vs_single']:.1e}" for r in rows) + ".",

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sadacs.plant import parse_channel
 from sadacs.simulate import DEFLECTION_LIMIT
 
 from .metrics import channel_of, quantity
@@ -60,8 +61,7 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: b
         return causes
     if system is not None:
         for ch in sorted({channel_of(c) for c in cols if ".disp." in c}):
-            p = ch.split(".")
-            b = system.body_index(p[1])
+            b = system.body_index(parse_channel(ch).owner)
             comp = system.comps[b]
             if comp.rigid:
                 continue

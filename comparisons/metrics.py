@@ -54,6 +54,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sadacs.plant import parse_channel
+
 METRICS = ("nrms", "peak", "early", "first_half", "envelope")
 FLEX_METRICS = ("flex_nrms", "flex_peak", "flex_early")
 HEADLINE_METRIC = "flex_nrms"
@@ -117,12 +119,10 @@ def channel_of(column: str) -> str:
 
 def quantity(column: str) -> str:
     """The physical quantity of a column: ``angle`` (rad), ``rate`` (rad/s) or ``length`` (m)."""
-    parts = column.split(".")
-    if parts[0] == "hinge":
-        return "rate" if parts[2].startswith("rate") else "angle"
-    if parts[0] == "body":
-        return "rate" if parts[2] == "rate" else "angle"
-    return "angle" if parts[3] == "rot" else "length"
+    ch = parse_channel(channel_of(column))
+    if ch.kind in ("hinge", "body"):
+        return "rate" if ch.quantity == "rate" else "angle"
+    return "angle" if ch.quantity == "rot" else "length"
 
 
 UNITS = {"angle": "rad", "rate": "rad/s", "length": "m"}
@@ -130,8 +130,8 @@ UNITS = {"angle": "rad", "rate": "rad/s", "length": "m"}
 
 def comparable(column: str) -> bool:
     """False for hinge ``rigid<k>`` columns: the reference has no rigid/flexible split."""
-    parts = column.split(".")
-    return not (parts[0] == "hinge" and parts[2].startswith("rigid"))
+    ch = parse_channel(channel_of(column))
+    return not (ch.kind == "hinge" and ch.quantity == "rigid")
 
 
 def flexible_part_defined(column: str) -> bool:

@@ -90,7 +90,6 @@ import numpy as np
 
 from sadacs.craig_bampton import CACHE_VERSION as CB_VERSION
 from sadacs.craig_bampton import fit_operator
-from sadacs.loads import profile_value
 from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
 from sadacs.scenario import Scenario
 from sadacs.simulate import SimulationResult, Simulator
@@ -193,7 +192,6 @@ def exudyn_module_name() -> str:
 # inputs
 # ---------------------------------------------------------------------------------------------
 
-_CONSTANT_KINDS = ("step", "pulse", "bang_bang")     # profiles constant between their breakpoints
 
 
 class _Inputs:
@@ -204,16 +202,9 @@ class _Inputs:
 
     def __init__(self, sim: Simulator):
         self.terms = []            # (callable, indices, values, constant between breakpoints)
-        loads = sim.sc.loads
-        probe_t = np.array([0.0, 0.37, 1.0, 2.5, 7.3])
-
-        def is_profile(j, f):     # Simulator._open_loop lists the loads' profiles first
-            return j < len(loads) and np.allclose(np.asarray(f(probe_t), float) * np.ones(len(probe_t)),
-                                                  profile_value(loads[j].profile, probe_t))
-        for j, (f, col) in enumerate(sim.open_terms):
-            idx = np.flatnonzero(col)
-            const = is_profile(j, f) and loads[j].profile.kind in _CONSTANT_KINDS
-            self.terms.append((f, idx, col[idx], const))
+        for term in sim.plant.terms:
+            idx = np.flatnonzero(term.column)
+            self.terms.append((term.value, idx, term.column[idx], term.constant_between_breakpoints))
         self.varying = [t for t in self.terms if not t[3]]
         self.n_in = sim.n_in
         self.hold = np.zeros(self.n_in)
@@ -334,12 +325,12 @@ def _build(sim: Simulator, opts: ReferenceSettings, modes_cache: dict) -> _Run:
             markerNumbers=[m0, m1], nodeNumber=nd, stiffness=float(hd.stiffness[a]),
             damping=float(hd.damping[a]), offset=0.0, torque=0.0))
         connectors.append(con)
-        if any(col[gi] != 0 for _, col in sim.open_terms) or sim.sc.controllers:
+        if sim.plant.drives([gi]) or sim.sc.controllers:
             inputs.connectors.append((con, gi))
 
     # root wrench, only if something ever drives it
     ir = sim.i_root
-    root_used = any(np.any(col[ir:ir + 6] != 0) for _, col in sim.open_terms) or bool(sim.attitude_ctrl)
+    root_used = sim.plant.drives(slice(ir, ir + 6)) or bool(sim.attitude_ctrl)
     root = s.order[0]
     rb_ = scene.bodies[root]
     if root_used:
@@ -376,21 +367,20 @@ def _build(sim: Simulator, opts: ReferenceSettings, modes_cache: dict) -> _Run:
 
     # sensor fit operators on the modal coordinates of FFRF bodies
     sensor_ops = {}
-    for ch in sim.channels:
-        p = ch.split(".")
-        if p[0] != "sensor":
+    for ch in sim.plant.outputs.channels:
+        if ch.kind != "sensor":
             continue
-        b = s.body_index(p[1])
+        b = s.body_index(ch.owner)
         bh = scene.bodies[b]
-        if bh.kind != "ffrf" or (b, p[2]) in sensor_ops:
+        if bh.kind != "ffrf" or (b, ch.sensor) in sensor_ops:
             continue
         fc = fe[sc.bodies[b].component]
-        ids = next(x.nodes for x in fc.sensors if x.name == p[2])
+        ids = next(x.nodes for x in fc.sensors if x.name == ch.sensor)
         comp = s.comps[b]
-        ps = comp.sensor_points[comp.sensor_index(p[2])]
+        ps = comp.sensor_points[comp.sensor_index(ch.sensor)]
         F = fit_operator(fc.nodes[ids] - bh.origin, ps - bh.origin)
         rows = (3 * np.asarray(ids)[:, None] + np.arange(3)[None, :]).ravel()
-        sensor_ops[(b, p[2])] = F @ bh.modes.mode_basis[rows]
+        sensor_ops[(b, ch.sensor)] = F @ bh.modes.mode_basis[rows]
     mbs.Assemble()
     return _Run(scene, connectors, inputs, sensor_ops, time.perf_counter() - t0)
 
@@ -440,25 +430,25 @@ class _Probe:
         """Per channel, what to read, resolved once (no name lookups per sample)."""
         sim, s = self.sim, self.sim.system
         plan = []
-        for ch in sim.channels:
-            p = ch.split(".")
-            if p[0] == "hinge":
-                hd = s.hinges[s.hinge_index(p[1])]
-                kind, a = p[2][:-1], int(p[2][-1]) - 1
+        for ch in sim.plant.outputs.channels:
+            if ch.kind == "hinge":
+                hd = s.hinges[s.hinge_index(ch.owner)]
+                a = ch.axis - 1
                 i = int(hd.free_index[a])
-                plan.append(("rate" if kind == "rate" else "angle", i, float(hd.angles[a]) if kind != "rate" else 0.0))
+                rate = ch.quantity == "rate"
+                plan.append(("rate" if rate else "angle", i, 0.0 if rate else float(hd.angles[a])))
                 continue
-            b = s.body_index(p[1])
-            if p[0] == "body":
-                plan.append(("attitude" if p[2] == "attitude" else "rate3", b))
+            b = s.body_index(ch.owner)
+            if ch.kind == "body":
+                plan.append(("attitude" if ch.quantity == "attitude" else "rate3", b))
                 continue
             bh = self.run.scene.bodies[b]
             comp = s.comps[b]
-            ps = np.asarray(comp.sensor_points[comp.sensor_index(p[2])], float)
+            ps = np.asarray(comp.sensor_points[comp.sensor_index(ch.sensor)], float)
             if bh.kind == "ffrf":
-                plan.append(("f" + p[3], b, self.run.sensor_ops[(b, p[2])], ps - bh.origin))
+                plan.append(("f" + ch.quantity, b, self.run.sensor_ops[(b, ch.sensor)], ps - bh.origin))
             else:
-                plan.append(("r" + p[3], b, None, ps))
+                plan.append(("r" + ch.quantity, b, None, ps))
         return plan
 
     def record(self, row: np.ndarray, th: np.ndarray, thd: np.ndarray) -> None:

@@ -97,20 +97,19 @@ def _record_pin(sim, model, data, maps, row, qp, q, v) -> None:
     s = sim.system
     R, r = body_poses(model, data, maps, qp)
     col = 0
-    for ch in sim.channels:
-        p = ch.split(".")
-        if p[0] == "hinge":
-            hd = s.hinges[s.hinge_index(p[1])]
-            kind, a = p[2][:-1], int(p[2][-1]) - 1
+    for ch in sim.plant.outputs.channels:
+        if ch.kind == "hinge":
+            hd = s.hinges[s.hinge_index(ch.owner)]
+            a = ch.axis - 1
             i = hd.free_index[a]
-            if kind == "rate":
+            if ch.quantity == "rate":
                 row[col] = v[6 + i] if i >= 0 else 0.0
             else:
                 row[col] = q[7 + i] if i >= 0 else hd.angles[a]
             col += 1
-        elif p[0] == "body":
-            kb = sim.pos[s.body_index(p[1])]
-            if p[2] == "attitude":
+        elif ch.kind == "body":
+            kb = sim.pos[s.body_index(ch.owner)]
+            if ch.quantity == "attitude":
                 row[col:col + 4] = matrix_to_quat(R[kb])
                 col += 4
             else:
@@ -121,13 +120,13 @@ def _record_pin(sim, model, data, maps, row, qp, q, v) -> None:
                 row[col:col + 3] = np.array(w)
                 col += 3
         else:
-            b = s.body_index(p[1])
+            b = s.body_index(ch.owner)
             kb = sim.pos[b]
             c = s.comps[b]
-            if p[3] == "disp":
+            if ch.quantity == "disp":
                 row[col:col + 3] = 0.0
-            elif p[3] == "pos":
-                row[col:col + 3] = r[kb] + R[kb] @ c.sensor_points[c.sensor_index(p[2])]
+            elif ch.quantity == "pos":
+                row[col:col + 3] = r[kb] + R[kb] @ c.sensor_points[c.sensor_index(ch.sensor)]
             else:
                 row[col:col + 3] = log_so3(R[kb])
             col += 3

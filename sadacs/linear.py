@@ -80,6 +80,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from . import rigid as rb
+from .plant import parse_channel
 from .simulate import Simulator
 
 NOISE_FLOOR = 2e-7
@@ -95,12 +96,10 @@ _BAND = 200              # frequencies of the gain band
 
 def output_kind(name: str) -> str:
     """The kind of a linear output: ``hinge.angle``, ``sensor.disp``, ``body.attitude``, ..."""
-    p = name.split(".")
-    if p[0] == "hinge":
-        return "hinge." + p[2].rstrip("0123456789")
-    if p[0] == "sensor":
-        return "sensor." + p[3]
-    return "body." + p[2]
+    parts = name.split(".")
+    n = {"hinge": 3, "body": 3, "sensor": 4}.get(parts[0], len(parts))
+    ch = parse_channel(".".join(parts[:n]))          # (the channel of a column name)
+    return f"{ch.kind}.{ch.quantity}"
 
 
 def _is_rate(name: str) -> bool:
@@ -464,9 +463,9 @@ def linearize(sim: Simulator) -> LinearModel:
         e[sim.i_root + 3 + k] = 1.0
         in_cols.append(e)
         in_names.append(f"body.{root}.torque.{ax}")
-    for n, (f, col) in enumerate(sim.open_terms[:len(sc.loads)]):
-        in_cols.append(col.copy())
-        in_names.append(f"load.{sc.loads[n].name or n}")
+    for term in sim.plant.loads:
+        in_cols.append(term.column.copy())
+        in_names.append(f"load.{term.load.name or term.index}")
     U = np.array(in_cols).T                                   # (n_in, m)
     m = U.shape[1]
 
@@ -475,8 +474,8 @@ def linearize(sim: Simulator) -> LinearModel:
         R = merged.rigid_basis
         S = fb.S
         r = fb.r
-        Bx = sim._input_map(merged) @ U                       # (nx, m)
-        Cx = sim._output_map(merged)                          # (n_out, nx)
+        Bx = sim.plant.inputs.input_map(s, merged) @ U                       # (nx, m)
+        Cx = sim.plant.outputs.output_map(s, merged)                          # (n_out, nx)
         K = merged.K
         Cd = np.zeros_like(K)
         Cd[merged.theta_index, merged.theta_index] = sim.c_axis
@@ -556,11 +555,11 @@ def linearize(sim: Simulator) -> LinearModel:
             row[:n_r] = blk[k]
             add(f"{ch}.{ax}", row, rate)
 
-    for ch in sc.outputs.channels:
-        p = ch.split(".")
-        if p[0] == "hinge":
-            h = s.hinge_index(p[1])
-            kind, a = p[2][:-1], int(p[2][-1]) - 1
+    for chan in sim.plant.outputs.channels:
+        ch = chan.name
+        if chan.kind == "hinge":
+            h = s.hinge_index(chan.owner)
+            kind, a = chan.quantity, chan.axis - 1
             i = s.hinges[h].free_index[a]
             if i < 0:
                 add(ch, np.zeros(n), kind == "rate")
@@ -573,43 +572,43 @@ def linearize(sim: Simulator) -> LinearModel:
             if CS is not None:
                 row[n_r:] = CS[i]
             add(ch, row, kind == "rate", None if Dx is None else Dx[i], None if CS is None else Cx[i])
-        elif p[0] == "sensor":
+        elif chan.kind == "sensor":
             if CR is None:       # rigid scene: sensors move rigidly with their body; disp is zero
-                b = s.body_index(p[1])
+                b = s.body_index(chan.owner)
                 c = s.comps[b]
                 kb = sim.pos[b]
-                if p[3] == "disp":
+                if chan.quantity == "disp":
                     for ax in "xyz":
                         add(f"{ch}.{ax}", np.zeros(n))
                     continue
                 Tw = _body_twist_jacobian(sim, kb)          # (6, n_r): [v_origin, omega], body frame
                 Rb = kin.R[kb]
-                ps = c.sensor_points[c.sensor_index(p[2])]
-                if p[3] == "pos":
+                ps = c.sensor_points[c.sensor_index(chan.sensor)]
+                if chan.quantity == "pos":
                     blk = Rb @ (Tw[:3] + np.cross(Tw[3:].T, ps).T)
                 else:
                     blk = Rb @ Tw[3:]
                 rigid_rows(ch, blk)
                 continue
-            b = s.body_index(p[1])
+            b = s.body_index(chan.owner)
             Rb = kin.R[sim.pos[b]]
-            key = (p[1], p[2])
-            if p[3] == "disp":
+            key = (chan.owner, chan.sensor)
+            if chan.quantity == "disp":
                 r0 = sim.disp_rows[key]
                 for k, ax in enumerate("xyz"):
                     # rigid motions give no elastic displacement: C_out R = 0 analytically
                     row = np.concatenate([np.zeros(n_r), CS[r0 + k]])
                     add(f"{ch}.{ax}", row, d_row=Dx[r0 + k], x_row=Cx[r0 + k])
             else:
-                r0 = sim.sensor_rows[key] + (0 if p[3] == "pos" else 3)
+                r0 = sim.sensor_rows[key] + (0 if chan.quantity == "pos" else 3)
                 blk = np.hstack([CR[r0:r0 + 3], CS[r0:r0 + 3]])
                 dblk = Dx[r0:r0 + 3]
                 for k, ax in enumerate("xyz"):
                     add(f"{ch}.{ax}", Rb[k] @ blk, d_row=Rb[k] @ dblk, x_row=Rb[k] @ Cx[r0:r0 + 3])
-        elif p[0] == "body":
-            kb = sim.pos[s.body_index(p[1])]
+        elif chan.kind == "body":
+            kb = sim.pos[s.body_index(chan.owner)]
             Tw = _body_twist_jacobian(sim, kb)
-            if p[2] == "rate":
+            if chan.quantity == "rate":
                 # the rigid angular velocity (the channel's definition), body frame
                 rigid_rows(ch, Tw[3:], rate=True)
             else:

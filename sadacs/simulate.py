@@ -39,14 +39,14 @@ import numpy as np
 
 from . import loop as _loop
 from . import rigid as rb
-from .components import transport
 from .fastrot import quat_of, rotvec_of_composition
 from .flexible import FlexibleModel, build_flexible, map_state, step_modal
-from .loads import command_breakpoints, command_value, profile_breakpoints, profile_value
+from .loads import command_value
 from .merge import merge
 from .modes import system_modes
+from .plant import build_plant
 from .rotations import exp_so3, log_so3, quat_to_matrix
-from .scenario import Scenario, channel_columns
+from .scenario import Scenario
 from .system import System, build_system
 
 
@@ -207,8 +207,7 @@ class Simulator:
                          "mode_updates": 0, "mode_cache_hits": 0,
                          "reductions": s.stats.get("reductions", 0),
                          "reduction_cache_hits": s.stats.get("cache_hits", 0)}
-        self._layout_inputs()
-        self._layout_outputs()
+        self._layout()
         self.wrench_targets = [(self.pos[s.body_index(b)],
                                 s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)])
                                for b, n in self.wrench_pairs]
@@ -216,7 +215,6 @@ class Simulator:
                                        for c in sc.controllers)
         self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
-        self._open_loop()
         self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
         self.shared_modes = shared_modes
@@ -226,88 +224,25 @@ class Simulator:
         self.counters["setup_s"] = time.perf_counter() - t0
         self._setup_counters = dict(self.counters)
 
-    # -- inputs: u = [gimbal torques (n_free), root wrench (6), wrench per (body, sensor) (6 each)]
-    def _layout_inputs(self):
+    # -- the plant's layouts (sadacs.plant), under the names the loop uses ---------------------------
+    def _layout(self):
         s, sc = self.system, self.sc
-        self.n_free = s.n_free
-        self.i_root = s.n_free
-        pairs = []
-        for ld in sc.loads:
-            if ld.kind != "gimbal_torque" and (ld.body, ld.sensor) not in pairs:
-                pairs.append((ld.body, ld.sensor))
-        self.wrench_pairs = pairs
-        self.n_in = s.n_free + 6 + 6 * len(pairs)
+        self.plant = build_plant(s, sc, lambda: rb.mass_matrix(self.packed, self.q0))
+        pi, po = self.plant.inputs, self.plant.outputs
+        self.n_free, self.i_root, self.n_in = s.n_free, pi.i_root, pi.n_in
+        self.wrench_pairs = list(pi.wrench_pairs)
+        self.channels = po.names
+        self.columns = po.columns
+        self.sensor_rows, self.disp_rows, self.root_rows, self.n_out = \
+            po.sensor_rows, po.disp_rows, po.root_rows, po.n_out
+        self.attitude_ctrl = [c for c in sc.controllers if c.kind == "attitude_pd"]
+        self.breakpoints = self.plant.breakpoints
 
     def _input_map(self, merged) -> np.ndarray:
-        """B (nx, n_in): generalised merged-model forces of unit inputs."""
-        s = self.system
-        B = np.zeros((merged.nx, self.n_in))
-        B[merged.theta_index, np.arange(s.n_free)] = 1.0
-        root = s.order[0]
-        B[:, self.i_root:self.i_root + 6] = merged.L[root].T @ self._origin_map(root).T
-        for j, (bname, sname) in enumerate(self.wrench_pairs):
-            b = s.body_index(bname)
-            c = s.comps[b]
-            S = c.sensor_maps[c.sensor_index(sname)]
-            B[:, self.i_root + 6 + 6 * j: self.i_root + 12 + 6 * j] = merged.L[b].T @ S.T
-        return B
-
-    def _origin_map(self, b) -> np.ndarray:
-        """(6, n_b): flexible motion of body b's frame origin, through its reference interface."""
-        c = self.system.comps[b]
-        if c.rigid:
-            return np.eye(6)
-        i = self.system.reference_interface[b]
-        return transport(-c.interface_points[i]) @ c.interface_maps[i]
-
-    # -- outputs: rows of the FB output y
-    def _layout_outputs(self):
-        s, sc = self.system, self.sc
-        self.channels = list(sc.outputs.channels)
-        self.columns = [c for ch in self.channels for c in channel_columns(ch)]
-        rows = list(range(s.n_free))           # flexible angle of every free axis
-        n = s.n_free
-        self.sensor_rows = {}                  # (body, sensor) -> first of 6 rows (motion)
-        self.disp_rows = {}                    # (body, sensor) -> first of 3 rows (disp)
-        for ch in self.channels:
-            p = ch.split(".")
-            if p[0] == "sensor":
-                key = (p[1], p[2])
-                if p[3] in ("pos", "rot") and key not in self.sensor_rows:
-                    self.sensor_rows[key] = n
-                    n += 6
-                if p[3] == "disp" and key not in self.disp_rows:
-                    self.disp_rows[key] = n
-                    n += 3
-        self.attitude_ctrl = [c for c in sc.controllers if c.kind == "attitude_pd"]
-        self.root_rows = None
-        if self.attitude_ctrl:
-            self.root_rows = n
-            n += 6
-        self.n_out = n
-        del rows
+        return self.plant.inputs.input_map(self.system, merged)
 
     def _output_map(self, merged) -> np.ndarray:
-        s = self.system
-        C = np.zeros((self.n_out, merged.nx))
-        C[np.arange(s.n_free), merged.theta_index] = 1.0
-        for (bname, sname), r0 in self.sensor_rows.items():
-            b = s.body_index(bname)
-            c = s.comps[b]
-            C[r0:r0 + 6] = (merged.L[b].T @ c.sensor_maps[c.sensor_index(sname)].T).T
-        for (bname, sname), r0 in self.disp_rows.items():
-            b = s.body_index(bname)
-            c = s.comps[b]
-            if c.rigid:
-                continue
-            k = c.sensor_index(sname)
-            i = s.reference_interface[b]
-            rel = c.sensor_maps[k] - transport(c.sensor_points[k] - c.interface_points[i]) @ c.interface_maps[i]
-            C[r0:r0 + 3] = (merged.L[b].T @ rel[:3].T).T
-        if self.root_rows is not None:
-            root = s.order[0]
-            C[self.root_rows:self.root_rows + 6] = (merged.L[root].T @ self._origin_map(root).T).T
-        return C
+        return self.plant.outputs.output_map(self.system, merged)
 
     def flexible_at(self, angles) -> FlexibleModel:
         """FB at a configuration: merge + eigensolution + residual, cached by rounded angles."""
@@ -348,62 +283,9 @@ class Simulator:
                 self.shared_modes.pop(next(iter(self.shared_modes)))
         return fb
 
-    # -- open-loop inputs as functions of time ----------------------------------------------------
-    def _open_loop(self):
-        s, sc = self.system, self.sc
-        terms = []        # (profile-like callable, column vector (n_in,))
-        bps = []
-        for ld in sc.loads:
-            col = np.zeros(self.n_in)
-            if ld.kind == "gimbal_torque":
-                h = s.hinge_index(ld.hinge)
-                col[s.hinges[h].free_index[ld.axis - 1]] = 1.0
-            else:
-                j = self.i_root + 6 + 6 * self.wrench_pairs.index((ld.body, ld.sensor))
-                v = np.asarray(ld.vector, float)
-                if ld.kind == "body_force":
-                    col[j:j + 3] = v
-                else:
-                    col[j + 3:j + 6] = v
-            prof = ld.profile
-            terms.append((lambda t, p=prof: profile_value(p, t), col))
-            bps += profile_breakpoints(prof)
-        for c in sc.controllers:
-            if c.kind == "gimbal_pd" and not c.sampled:
-                # analog servo: -kp (th - th_c) - kd (thd - thd_c); the -kp th - kd thd part is the
-                # hinge's stiffness/damping (system.py), the set-point part an open-loop torque
-                h = s.hinge_index(c.hinge)
-                col = np.zeros(self.n_in)
-                col[s.hinges[h].free_index[c.axis - 1]] = 1.0
-                th0 = s.scenario.hinges[h].angles[c.axis - 1]
-
-                def ff(t, c=c, th0=th0):
-                    ang, rate, _ = command_value(c.command, t)
-                    return c.kp * (th0 + ang) + c.kd * rate
-                terms.append((ff, col))
-                bps += command_breakpoints(c.command)
-        ii = [c for c in sc.controllers if c.kind == "inverse_inertia"]
-        if ii:
-            Mq = rb.mass_matrix(self.packed, self.q0)
-            for c in ii:
-                h = s.hinge_index(c.hinge)
-                k = s.hinges[h].free_index[c.axis - 1]
-                col = np.zeros(self.n_in)
-                gen = Mq[:, 6 + k]                    # M(q0) e_k: forces for a unit acceleration
-                col[self.i_root:self.i_root + 6] = gen[:6]
-                col[:s.n_free] = gen[6:]
-                terms.append((lambda t, cmd=c.command: command_value(cmd, t)[2], col))
-                bps += command_breakpoints(c.command)
-        self.open_terms = terms
-        self.breakpoints = np.array(sorted(set(bps)))
-
     def u_open(self, t) -> np.ndarray:
         """Open-loop inputs (len(t), n_in) at times t (array)."""
-        t = np.atleast_1d(np.asarray(t, float))
-        U = np.zeros((len(t), self.n_in))
-        for f, col in self.open_terms:
-            U += np.outer(f(t), col)
-        return U
+        return self.plant.u_open(t)
 
     # -- loop -----------------------------------------------------------------------------------
     CHUNK = 4096   # steps whose open-loop inputs and commands are tabulated at once
@@ -522,7 +404,7 @@ class Simulator:
             i_max = int(np.argmax(dev))
             hh, a = s.free_axes[i_max]
             info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
-                         "angle_change_deg": float(np.degrees(dev[i_max]))})
+                         "angle_change_deg": float(np.degrees(dev[i_max])), "free_angles": free_now.tolist()})
             updates.append(info)
             fb = new
             if fb.r:
@@ -962,26 +844,25 @@ class Simulator:
         does no name lookups."""
         s = self.system
         plan, col = [], 0
-        for ch in self.channels:
-            p = ch.split(".")
-            if p[0] == "hinge":
-                hd = s.hinges[s.hinge_index(p[1])]
-                a = int(p[2][-1]) - 1
-                plan.append(("h" + p[2][:-1], col, int(hd.free_index[a]), float(hd.angles[a])))
+        for ch in self.plant.outputs.channels:
+            if ch.kind == "hinge":
+                hd = s.hinges[s.hinge_index(ch.owner)]
+                a = ch.axis - 1
+                plan.append(("h" + ch.quantity, col, int(hd.free_index[a]), float(hd.angles[a])))
                 col += 1
                 continue
-            kb = self.pos[s.body_index(p[1])]
-            if p[0] == "body":
-                plan.append((p[2], col, kb, None))
-                col += 4 if p[2] == "attitude" else 3
+            b = s.body_index(ch.owner)
+            kb = self.pos[b]
+            if ch.kind == "body":
+                plan.append((ch.quantity, col, kb, None))
+                col += 4 if ch.quantity == "attitude" else 3
                 continue
-            b = s.body_index(p[1])
             c = s.comps[b]
-            key = (p[1], p[2])
-            if p[3] == "disp":
+            key = (ch.owner, ch.sensor)
+            if ch.quantity == "disp":
                 plan.append(("disp", col, None if c.rigid else self.disp_rows[key], None))
             else:
-                plan.append((p[3], col, kb, (self.sensor_rows[key], c.sensor_points[c.sensor_index(p[2])])))
+                plan.append((ch.quantity, col, kb, (self.sensor_rows[key], c.sensor_points[c.sensor_index(ch.sensor)])))
             col += 3
         self._plan = plan
         self._needs_kin = any(k[0] in ("attitude", "rate", "pos", "rot") for k in plan)

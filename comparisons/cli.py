@@ -1,6 +1,6 @@
 """The full ``sadacs`` command line: the fast solver's commands (``sadacs.cli``) plus the
 verification commands, which need the reference and the comparison framework:
-``sadacs reference``, ``sadacs compare`` and ``sadacs gate``. It lives here so that the solver
+``sadacs reference``, ``sadacs compare``, ``sadacs gate`` and ``sadacs bench``. It lives here so that the solver
 package imports neither ``reference`` nor ``comparisons`` (the layering of DESIGN.md)."""
 from __future__ import annotations
 
@@ -68,6 +68,18 @@ def cmd_gate(args) -> int:
                     log=lambda m: print(m, file=sys.stderr), cache_dir=cache_arg(args))
 
 
+def cmd_bench(args) -> int:
+    from comparisons.work_precision import run as work_precision
+
+    s = work_precision(args.file, args.variant, args.overrides, args.out, args.repeats, args.ref_repeats, args.quick,
+                       progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    for x in s["speedups"]:
+        print(f"{s['scenario']}: error {x['error_level']:.3g}: sadacs {x['fast_s']:.4g} s, Exudyn "
+              f"{x['reference_s']:.4g} s, speedup {x['speedup']:.0f}x")
+    if not s["speedups"]:
+        print(f"{s['scenario']}: the two fronts share no error level")
+    return 0
+
 
 def main(argv: list[str] | None = None) -> int:
     ap, sub = build_parser()
@@ -101,6 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mutants", action="store_true",
                    help="mutation-test the gate: every applicable mutant must fail it (writes reports/gate.md)")
     p.set_defaults(func=cmd_gate, file="(gate)")
+
+    p = sub.add_parser("bench", help="work-precision fronts of sadacs and the reference (time against error)")
+    add_common(p)
+    p.add_argument("--out", default=None, help="report folder (default reports/work-precision/<scenario>)")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats of each fast-solver setting")
+    p.add_argument("--ref-repeats", type=int, default=1, help="timed repeats of each reference setting")
+    p.add_argument("--quick", action="store_true", help="a smaller grid of both codes")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_bench)
 
     return run(ap, argv)
 

@@ -16,7 +16,7 @@ Stage 2 -- the scene and its linearisation
     returns ``mbs.ComputeODE2Eigenvalues`` at rest (null-space projection of the constraints).
 
 Stage 3 -- the time run
-    :func:`run_reference` (re-exported from :mod:`reference.exudyn_run`): loads, controllers,
+    :func:`reference.exudyn_run.run_reference` (which builds on this module): loads, controllers,
     generalised-alpha integration, output channels, result cache.
 
 Frames (same conventions as ``sadacs``)
@@ -611,10 +611,3 @@ def linearized_frequencies(system_or_scenario, angles=None, springs: bool = True
     return LinearizedModes(np.asarray(hz, float), expected_rigid_count(scene.system, springs), n_ode2,
                            {"build": t1 - t0, "assemble": t2 - t1, "eigen": t3 - t2},
                            scene if keep_scene else None)
-
-
-def run_reference(sc, step=None, progress: bool = False, cache_dir=None, **kw):
-    """The Exudyn reference run of a scenario: :func:`reference.exudyn_run.run_reference`
-    (re-exported here; imported lazily because that module builds on this one)."""
-    from .exudyn_run import run_reference as _run
-    return _run(sc, step=step, progress=progress, cache_dir=cache_dir, **kw)

@@ -31,8 +31,8 @@ import math
 import numba as nb
 import numpy as np
 
-from .fastrot import quat_of, rotvec_of_composition
-from .rigid import _energy_momentum_core, _fk_core, _quat_to_R, _step_core
+from .rigid.kernels import _energy_momentum_core, _fk_core, _step_core
+from .rigid.so3 import _quat_to_R, quat_of, rotvec_of_composition
 
 #: return codes of :func:`run_samples`
 DONE, UPDATE, MONITOR, MOMENTUM, NONFINITE = 0, 1, 2, 3, 4

@@ -39,7 +39,7 @@ import numpy as np
 
 from . import loop as _loop
 from . import rigid as rb
-from .fastrot import quat_of, rotvec_of_composition
+from .rigid.so3 import quat_of, rotvec_of_composition
 from .flexible import FlexibleModel, build_flexible, map_state, step_modal
 from .loads import command_value
 from .merge import merge

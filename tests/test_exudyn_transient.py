@@ -352,8 +352,8 @@ def test_agreement_with_fast_solver_hub_plate():
 # API
 # ---------------------------------------------------------------------------------------------
 
-def test_api_and_reexport(tmp_path):
-    from reference.exudyn_model import run_reference
+def test_api(tmp_path):
+    from reference.exudyn_run import run_reference
 
     sc = scen("hub-plate", "solver.duration=0.05")
     r = run_reference(sc, step=1e-3, progress=True, cache_dir=tmp_path)

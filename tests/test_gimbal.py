@@ -51,7 +51,7 @@ def test_gimbal_lock_detected_at_the_singular_middle_angle(seq):
 
 
 def test_compiled_rotation_kernels_match_numpy():
-    from sadacs.fastrot import quat_of, rotvec_of_composition
+    from sadacs.rigid.so3 import quat_of, rotvec_of_composition
     from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
     rng = np.random.default_rng(3)
     for _ in range(200):

@@ -1,0 +1,182 @@
+"""Scale laws: cost per simulated second of both codes as the problem grows, with fitted
+growth exponents.
+
+    python -m comparisons.scale_laws              # writes reports/scale_laws.{md,csv,png}
+    python -m comparisons.scale_laws --quick      # fewer sizes, no reference
+
+Scenes come from a generator (:func:`chain`): a rigid hub carrying a chain of thin aluminium
+plates, each on a one-axis gimbal at the previous one's tip (axes alternating out of plane and
+in plane), driven by a bang-bang torque at the first hinge; the tip of the last plate is
+recorded. Three families:
+
+* **bodies** 2 .. 20 (plates 1 .. 19, 6 fixed-interface modes each, every system mode up to
+  60 Hz retained);
+* **modes** one plate with 5 .. 200 fixed-interface modes, all retained (cutoff far above);
+* **mesh** one plate of 600 .. 20,000 nodes (hex27), 8 modes: set-up (FE assembly and the
+  Craig-Bampton reduction, no cache) and loop apart.
+
+Per point: the fast solver's set-up (warm reduction cache except in the mesh family), its loop
+per simulated second (compiled loop, mode updates from a cold mode cache included), and the
+Exudyn reference's wall time per simulated second at a fixed step (``reference.step``; the
+bodies and modes families). Exponents are least-squares slopes of log(cost) on log(size) over
+the points beyond the smallest (where fixed costs dominate less).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sadacs import from_dict
+from sadacs.simulate import Simulator
+
+AL = {"E": 70e9, "nu": 0.33, "rho": 2700.0}
+
+
+def chain(n_plates: int, modes: int = 6, divisions=(12, 1, 1), cutoff_hz: float = 60.0,
+          duration: float = 2.0, step: float = 0.01, ref_step: float = 2.5e-3) -> dict:
+    """A scene dict: hub + ``n_plates`` plates (1 m x 0.2 m x 10 mm) in a chain."""
+    comp = {"shape": "box", "size": [1.0, 0.2, 0.01], "corner": [0.0, -0.1, -0.005],
+            "divisions": list(divisions), "element": "hex27", "material": "al",
+            "fixed_interface_modes": modes, "interfaces": {"root": {"face": "x-"}, "tip": {"face": "x+"}},
+            "sensors": {"end": {"point": [1.0, 0.0, 0.0]}}}
+    bodies = [{"name": "hub", "component": "bus"}]
+    hinges = []
+    for i in range(n_plates):
+        bodies.append({"name": f"p{i}", "component": "plate"})
+        inboard = "hub.port" if i == 0 else f"p{i - 1}.tip"
+        hinges.append({"name": f"h{i}", "inboard": inboard, "outboard": f"p{i}.root", "sequence": "123",
+                       "free": [False, True, False] if i % 2 == 0 else [False, False, True]})
+    return {
+        "name": f"chain-{n_plates + 1}b-{modes}m", "materials": {"al": AL},
+        "components": {"plate": comp, "bus": {"shape": "rigid", "mass": 200.0, "com": [0, 0, 0],
+                                              "inertia": [[40.0, 0, 0], [0, 40.0, 0], [0, 0, 40.0]],
+                                              "interfaces": {"port": {"point": [0.5, 0, 0]}},
+                                              "sensors": {"c": {"point": [0, 0, 0]}}}},
+        "bodies": bodies, "hinges": hinges,
+        "loads": [{"kind": "gimbal_torque", "hinge": "h0", "axis": 2,
+                   "profile": {"kind": "bang_bang", "peak": 2.0, "start": 0.0, "duration": 1.0}}],
+        "outputs": {"channels": [f"sensor.p{n_plates - 1}.end.disp", "hinge.h0.angle2"]},
+        "solver": {"duration": duration, "step": step, "cutoff_hz": cutoff_hz, "residual": True,
+                   "modal_damping": 0.005, "update_threshold_deg": 5.0},
+        "reference": {"step": ref_step, "tolerance": 1e-3},
+    }
+
+
+def _fast(sc, repeats: int, cache_dir=None) -> dict:
+    t0 = time.perf_counter()
+    sim = Simulator(sc, cache_dir)
+    setup = time.perf_counter() - t0
+    sim.run(progress=False)
+    loops = []
+    for _ in range(repeats):
+        sim.mode_cache.clear()
+        loops.append(sim.run(progress=False).counters["loop_s"])
+    r = sim.fb.r if sim.fb is not None else 0
+    return {"setup_s": setup, "fast_s_per_s": float(np.median(loops)) / sc.solver.duration, "retained": r,
+            "nx": sim.fb.merged.nx if sim.fb is not None else 0}
+
+
+def _reference(sc) -> float:
+    from reference.exudyn_run import run_reference
+    r = run_reference(sc, step=sc.reference.step, use_cache=False, modes_cache={})
+    return r.counters.get("integrate_s", r.wall_s) / sc.solver.duration
+
+
+def exponent(x, y) -> float:
+    x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    if len(x) < 2:
+        return float("nan")
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-reference", action="store_true")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default="reports/scale_laws")
+    a = ap.parse_args(argv)
+    import tempfile
+
+    import pandas as pd
+    with_ref = not (a.quick or a.no_reference)
+    rows = []
+    bodies = [2, 3, 5, 8, 12, 20] if not a.quick else [2, 3, 5]
+    modes = [5, 10, 20, 50, 100, 200] if not a.quick else [5, 10, 20]
+    nodes_div = [(24, 2, 1), (48, 4, 1), (96, 6, 1), (160, 10, 1)] if not a.quick else [(24, 2, 1), (48, 4, 1)]
+    for n in bodies:
+        sc = from_dict(chain(n - 1))
+        row = {"family": "bodies", "size": n, **_fast(sc, a.repeats)}
+        if with_ref:
+            row["reference_s_per_s"] = _reference(sc)
+        rows.append(row)
+        print(row, flush=True)
+    for m in modes:
+        sc = from_dict(chain(1, modes=m, divisions=(40, 4, 1), cutoff_hz=1e6))
+        row = {"family": "modes", "size": m, **_fast(sc, a.repeats)}
+        if with_ref:
+            row["reference_s_per_s"] = _reference(sc)
+        rows.append(row)
+        print(row, flush=True)
+    for div in nodes_div:
+        sc = from_dict(chain(1, modes=8, divisions=div))
+        nodes = (2 * div[0] + 1) * (2 * div[1] + 1) * (2 * div[2] + 1)
+        with tempfile.TemporaryDirectory() as tmp:
+            row = {"family": "mesh", "size": nodes, **_fast(sc, a.repeats, cache_dir=Path(tmp))}
+        rows.append(row)
+        print(row, flush=True)
+    df = pd.DataFrame(rows)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out.with_suffix(".csv"), index=False, float_format="%.5g")
+
+    def fit(fam, col):
+        d = df[df.family == fam].dropna(subset=[col]) if col in df else df.iloc[0:0]
+        d = d.iloc[1:] if len(d) > 2 else d
+        return exponent(d["size"], d[col]) if len(d) >= 2 else float("nan")
+
+    ex = {(f, c): fit(f, c) for f in ("bodies", "modes", "mesh")
+          for c in ("fast_s_per_s", "setup_s", "reference_s_per_s")}
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4))
+    for ax, fam, xl in zip(axs, ("bodies", "modes", "mesh"), ("bodies", "fixed-interface modes (all retained)",
+                                                              "mesh nodes")):
+        d = df[df.family == fam]
+        ax.loglog(d["size"], d["fast_s_per_s"], "o-", label=f"sadacs loop (exp {ex[(fam, 'fast_s_per_s')]:.2f})")
+        ax.loglog(d["size"], d["setup_s"], "^--", label=f"sadacs set-up s (exp {ex[(fam, 'setup_s')]:.2f})")
+        if "reference_s_per_s" in d and d["reference_s_per_s"].notna().any():
+            ax.loglog(d["size"], d["reference_s_per_s"], "s-",
+                      label=f"Exudyn integrate (exp {ex[(fam, 'reference_s_per_s')]:.2f})")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("wall s per simulated s (set-up: s)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out.with_suffix(".png"), dpi=110)
+    lines = ["# Scale laws", "",
+             "Generated by `python -m comparisons.scale_laws` (the scene generator and the method: its docstring). "
+             "Exponents: least-squares slope of log(cost) on log(size), the smallest size left out.", "",
+             "| family | sadacs loop exponent | sadacs set-up exponent | Exudyn exponent | target (loop) |",
+             "|---|---|---|---|---|"]
+    for fam in ("bodies", "modes", "mesh"):
+        tgt = "<= 1.2" if fam != "mesh" else "-"
+        e = ex[(fam, "fast_s_per_s")]
+        met = "" if fam == "mesh" else (" met" if e <= 1.2 else " **not met**")
+        lines.append(f"| {fam} | {e:.2f}{met} | {ex[(fam, 'setup_s')]:.2f} | {ex[(fam, 'reference_s_per_s')]:.2f} | {tgt} |")
+    lines += ["", "| family | size | retained modes | merged dofs | sadacs set-up s | sadacs loop s/s | Exudyn s/s |",
+              "|---|---|---|---|---|---|---|"]
+    for _, r in df.iterrows():
+        ref = r.get("reference_s_per_s", float("nan"))
+        lines.append(f"| {r['family']} | {int(r['size'])} | {int(r['retained'])} | {int(r['nx'])} | {r['setup_s']:.3g} | "
+                     f"{r['fast_s_per_s']:.3g} | {ref:.3g} |")
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

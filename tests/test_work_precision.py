@@ -1,0 +1,49 @@
+"""The reading of work-precision fronts (comparisons.work_precision): Pareto fronts keep exactly
+the undominated runs, and a matched-accuracy speedup is the ratio of the two codes' least times
+to reach an error level both reach."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from comparisons.work_precision import _front_below, pareto, speedups, time_at
+
+
+def pts(*pairs):
+    return [{"error": e, "wall_s": t} for e, t in pairs]
+
+
+def test_pareto_front_keeps_the_undominated_runs_in_time_order():
+    runs = pts((0.3, 1.0), (0.1, 2.0), (0.2, 3.0), (0.05, 4.0), (0.05, 5.0), (np.nan, 0.1))
+    front = pareto(runs)
+    assert [(p["error"], p["wall_s"]) for p in front] == [(0.3, 1.0), (0.1, 2.0), (0.05, 4.0)]
+    # every run is dominated by (or is) a front point
+    for r in runs:
+        if np.isfinite(r["error"]):
+            assert any(p["error"] <= r["error"] and p["wall_s"] <= r["wall_s"] for p in front)
+
+
+def test_matched_accuracy_speedup_is_the_ratio_of_least_times_at_each_level():
+    fast = pareto(pts((0.2, 0.01), (0.05, 0.04), (0.01, 0.2)))
+    ref = pareto(pts((0.1, 1.0), (0.02, 4.0), (0.005, 20.0)))
+    sp = speedups(fast, ref, n_levels=4)
+    levels = [s["error_level"] for s in sp]
+    assert levels[0] == pytest.approx(0.01) and levels[-1] == pytest.approx(0.1)   # both reach these
+    for s in sp:
+        assert s["speedup"] == pytest.approx(time_at(ref, s["error_level"]) / time_at(fast, s["error_level"]))
+    assert sp[0]["speedup"] == pytest.approx(20.0 / 0.2)
+    assert _front_below(fast, ref) is True
+    # a fast solver slower than the reference somewhere is not below it, and its speedup there is < 1
+    slow = pareto(pts((0.2, 0.01), (0.02, 10.0)))
+    assert _front_below(slow, ref) is False
+    assert min(s["speedup"] for s in speedups(slow, ref)) < 1
+
+
+def test_fronts_without_overlap_are_matched_at_the_less_accurate_code_s_best():
+    """Every reference configuration more accurate than the fast solver's best: the only level
+    both reach is the fast solver's best error, matched by the reference's fastest run."""
+    fast = pareto(pts((0.12, 0.03), (0.3, 0.02)))
+    ref = pareto(pts((0.03, 0.28), (0.016, 0.8)))
+    sp = speedups(fast, ref)
+    assert len(sp) == 1 and sp[0]["error_level"] == pytest.approx(0.12)
+    assert sp[0]["speedup"] == pytest.approx(0.28 / 0.03)

@@ -660,7 +660,7 @@ class Simulator:
                 row[hd.free_index[hd.free]] = 1.0
                 cur = hd.p_body
             rows.append(row)
-        return np.array(rows).reshape(-1, s.n_free)
+        return np.array(rows, dtype=float).reshape(len(rows), s.n_free)
 
     @staticmethod
     def envelope_warnings(env: dict | None) -> list[str]:

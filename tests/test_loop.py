@@ -158,3 +158,19 @@ def test_rate_outputs_carry_the_residual_rate_eq23(loop):
     h = r.t[1] - r.t[0]
     mismatch = (ang[2:] - ang[:-2]) / (2 * h) - rate[1:-1]
     assert np.sqrt(np.mean(mismatch ** 2)) < 1e-4 * np.sqrt(np.mean(rate ** 2))
+
+
+def test_a_flexible_scene_without_free_axes_and_a_tabulated_body_torque_runs_in_both_loops():
+    """No free gimbal axis (every hinge locked): no mode updates, no flexible angles; a table
+    profile (breakpoints inside steps). Both loops used to stop at the envelope plan's reshape."""
+    raw = hub_raw()
+    raw["hinges"][0]["free"] = [False, False, False]
+    raw["loads"] = [{"kind": "body_torque", "body": "hub", "sensor": "center", "vector": [0.0, 3.0, 1.0],
+                     "profile": {"kind": "table", "times": [0.0, 0.3012, 0.7, 1.0], "values": [0.0, 1.0, -1.0, 0.0]}}]
+    raw["outputs"]["channels"] = ["hinge.shoulder.angle2", "sensor.panel.tip.disp", "sensor.panel.tip.pos",
+                                  "body.hub.rate"]
+    sim = Simulator(parse_scenario(raw))
+    assert sim.n_free == 0
+    a, b = same_run(sim)
+    assert np.abs(b.column("sensor.panel.tip.disp.z")).max() > 1e-5
+    assert np.all(b.column("hinge.shoulder.angle2") == 0.0)

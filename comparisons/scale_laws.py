@@ -79,16 +79,25 @@ def _fast(sc, repeats: int, cache_dir=None) -> dict:
             "nx": sim.fb.merged.nx if sim.fb is not None else 0}
 
 
-def _reference(sc) -> float:
+def _reference(sc) -> tuple[float, float]:
+    """Exudyn's integration time per simulated second at reference.step, halving the step (at
+    most three times) where Newton fails; nan if it never runs."""
     from reference.exudyn_run import run_reference
-    r = run_reference(sc, step=sc.reference.step, use_cache=False, modes_cache={})
-    return r.counters.get("integrate_s", r.wall_s) / sc.solver.duration
+    h = float(sc.reference.step)
+    for _ in range(4):
+        try:
+            r = run_reference(sc, step=h, use_cache=False, modes_cache={})
+            return r.counters.get("integrate_s", r.wall_s) / sc.solver.duration, r.step
+        except RuntimeError as e:
+            print(f"  reference of {sc.name} at step {h:g} s failed ({str(e)[:80]}...): halving", flush=True)
+            h /= 2
+    return float("nan"), float("nan")
 
 
 def exponent(x, y) -> float:
     x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
     if len(x) < 2:
-        return float("nan")
+        return float("nan"), float("nan")
     return float(np.polyfit(x, y, 1)[0])
 
 
@@ -111,14 +120,14 @@ def main(argv=None):
         sc = from_dict(chain(n - 1))
         row = {"family": "bodies", "size": n, **_fast(sc, a.repeats)}
         if with_ref:
-            row["reference_s_per_s"] = _reference(sc)
+            row["reference_s_per_s"], row["reference_step"] = _reference(sc)
         rows.append(row)
         print(row, flush=True)
     for m in modes:
         sc = from_dict(chain(1, modes=m, divisions=(40, 4, 1), cutoff_hz=1e6))
         row = {"family": "modes", "size": m, **_fast(sc, a.repeats)}
         if with_ref:
-            row["reference_s_per_s"] = _reference(sc)
+            row["reference_s_per_s"], row["reference_step"] = _reference(sc)
         rows.append(row)
         print(row, flush=True)
     for div in nodes_div:
@@ -168,12 +177,15 @@ def main(argv=None):
         e = ex[(fam, "fast_s_per_s")]
         met = "" if fam == "mesh" else (" met" if e <= 1.2 else " **not met**")
         lines.append(f"| {fam} | {e:.2f}{met} | {ex[(fam, 'setup_s')]:.2f} | {ex[(fam, 'reference_s_per_s')]:.2f} | {tgt} |")
-    lines += ["", "| family | size | retained modes | merged dofs | sadacs set-up s | sadacs loop s/s | Exudyn s/s |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["", "Exudyn at `reference.step` = 2.5 ms, halved where its Newton iteration fails (the step is listed: "
+                  "such points are not on the same footing).", "",
+              "| family | size | retained modes | merged dofs | sadacs set-up s | sadacs loop s/s | Exudyn s/s | Exudyn step s |",
+              "|---|---|---|---|---|---|---|---|"]
     for _, r in df.iterrows():
         ref = r.get("reference_s_per_s", float("nan"))
+        rs = r.get("reference_step", float("nan"))
         lines.append(f"| {r['family']} | {int(r['size'])} | {int(r['retained'])} | {int(r['nx'])} | {r['setup_s']:.3g} | "
-                     f"{r['fast_s_per_s']:.3g} | {ref:.3g} |")
+                     f"{r['fast_s_per_s']:.3g} | {ref:.3g} | {rs:.3g} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -86,9 +86,12 @@ def _fast_grid(sc, quick: bool):
     h, cut = sc.solver.step, sc.solver.cutoff_hz
     steps = [2 * h, h, h / 2] if quick else [4 * h, 2 * h, h, h / 2, h / 4]
     cuts = [cut / 2, cut, 2 * cut] if cut else [None]
+    rstep = sc.reference.step
     for st, c, res, thr in itertools.product(steps, cuts, (True, False), (5.0, 1.0)):
         sets = [f"solver.step={st:.10g}", f"solver.residual={'true' if res else 'false'}",
                 f"solver.update_threshold_deg={thr:g}"]
+        if rstep != "auto" and float(rstep) > st:
+            sets.append(f"reference.step={st:.10g}")     # (the schema asks reference.step <= solver.step)
         if c is not None:
             sets.append(f"solver.cutoff_hz={c:.10g}")
         yield {"step": st, "cutoff_hz": c, "residual": res, "update_threshold_deg": thr}, sets
@@ -127,7 +130,12 @@ def run(path, variant=None, overrides=(), out=None, repeats: int = 3, ref_repeat
     # the fast solver
     Simulator(sc).run(progress=False)               # compile and warm the reduction cache
     for settings, sets in _fast_grid(sc, quick):
-        s2 = load_scenario(path, [*overrides, *sets], variant)
+        try:
+            s2 = load_scenario(path, [*overrides, *sets], variant)
+        except ValueError as e:
+            points.append({"code": "sadacs", **settings, "error": np.nan, "wall_s": np.nan,
+                           "status": f"invalid: {e}"[:200]})
+            continue
         walls, res = [], None
         for _ in range(repeats):
             t0 = time.perf_counter()

@@ -132,8 +132,8 @@ def main(argv=None):
     sl = ROOT / "reports" / "scale_laws.md"
     if sl.is_file():
         for ln in sl.read_text().splitlines():
-            if ln.startswith("| bodies |") or ln.startswith("| modes |"):
-                cells = [c.strip() for c in ln.strip("|").split("|")]
+            cells = [c.strip() for c in ln.strip().strip("|").split("|")]
+            if cells[0] in ("bodies", "modes") and len(cells) == 5:       # the exponent table
                 e = float(cells[1].split()[0])
                 lines.append(line(f"loop cost growth exponent <= 1.2 in {cells[0]}", f"{e:.2f} (Exudyn {cells[3]})",
                                   e <= 1.2, "reports/scale_laws.md"))

@@ -106,6 +106,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-reference", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ref-max-modes", type=int, default=100,
+                    help="no reference above this many modes (at 200 its Newton needs steps below 0.6 ms: many minutes)")
     ap.add_argument("--out", default="reports/scale_laws")
     a = ap.parse_args(argv)
     import tempfile
@@ -126,7 +128,7 @@ def main(argv=None):
     for m in modes:
         sc = from_dict(chain(1, modes=m, divisions=(40, 4, 1), cutoff_hz=1e6))
         row = {"family": "modes", "size": m, **_fast(sc, a.repeats)}
-        if with_ref:
+        if with_ref and m <= a.ref_max_modes:
             row["reference_s_per_s"], row["reference_step"] = _reference(sc)
         rows.append(row)
         print(row, flush=True)

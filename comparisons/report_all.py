@@ -78,7 +78,11 @@ def main(argv=None) -> int:
     lines += ["", "Benchmarks (scripts, tables in this folder): `bench_reduction.md` (Craig-Bampton against "
               "Exudyn's HCB), `bench_merge.md` (merge, eigensolution, mode update against tree size), "
               "`bench_rigid.md` (forward dynamics against Pinocchio), `bench_simulate.md` (fast-solver wall "
-              "time), `bench_reference.md` (reference cost against step and mode count)."]
+              "time, compiled and Python loops side by side), `bench_reference.md` (reference cost against step and "
+              "mode count), `work-precision/<scenario>/` (run time against error of both codes, Pareto fronts, "
+              "matched-accuracy speedups: `sadacs bench`), `scale_laws.md` (cost against bodies, modes and mesh size, "
+              "fitted exponents: `python -m comparisons.scale_laws`), `performance.md` (every speed target with its "
+              "number, met or not: `python -m comparisons.performance`)."]
     (REPORTS / "README.md").write_text("\n".join(lines) + "\n")
     return 0
 

@@ -114,10 +114,10 @@ class FlexibleModel:
         return len(self.omega)
 
     def discretized(self, h: float) -> Discretization:
-        """Step maps for step h (cached per step length, to 1e-9 relative)."""
+        """Step maps for step h (cached per step length, exactly)."""
         if self.disc is None:
             self.disc = {}
-        key = round(h, 12)
+        key = float(h)
         d = self.disc.get(key)
         if d is None:
             d = self.disc[key] = discretize(self.omega, self.zeta, h)

@@ -70,14 +70,14 @@ def _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm):
 
 
 @nb.njit(**_JIT)
-def _drift(now, ref, o, m, ke_max):
-    """|now - ref[o:o+3]| over the momentum scale max(|ref|, sqrt(2 KE_max m))."""
+def _drift(now, ref, o, m, ke_max, floor):
+    """|now - ref[o:o+3]| over the momentum scale max(|ref|, sqrt(2 KE_max m), floor)."""
     nref = 0.0
     dn = 0.0
     for i in range(3):
         nref += ref[o + i] ** 2
         dn += (now[i] - ref[o + i]) ** 2
-    return math.sqrt(dn) / max(math.sqrt(nref), math.sqrt(2.0 * ke_max * m), 1e-300)
+    return math.sqrt(dn) / max(math.sqrt(nref), math.sqrt(2.0 * ke_max * m), floor, 1e-300)
 
 
 @nb.njit(**_JIT)
@@ -130,7 +130,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 updates_enabled, merge_free, thr,
                 env_on, P_env, env):
     """Samples k_first .. k_stop - 1 (sample N only records). Mutates q, v, eta, etad, u_prev,
-    u_rate, out, mom_state (ke_max), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
+    u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
     code says why it returned (module constants) and k at which sample."""
     nv = v.shape[0]
     nw = wr_p.shape[0]
@@ -187,11 +187,13 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
             d = math.sqrt(y[r0] ** 2 + y[r0 + 1] ** 2 + y[r0 + 2] ** 2)
             if not d <= disp_lim[i]:
                 return MONITOR, k, steps
-        if has_mom and (k % mom_every == 0 or k == N):
+        if has_mom:
+            # the kinetic energy's maximum (the momentum scale) is followed at every sample
             _energy_momentum_core(I, F, q[7:], v, W, emo)
             ke = emo[0]
             if ke > mom_state[0]:
                 mom_state[0] = ke
+        if has_mom and (k % mom_every == 0 or k == N):
             if not math.isnan(mom_ref[0]):          # passive: the energy may not grow
                 if ke + emo[1] > mom_ref[0] * (1.0 + energy_growth) + 1e-300:
                     return MOMENTUM, k, steps
@@ -205,8 +207,9 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
             L[0] += q[1] * p[2] - q[2] * p[1]
             L[1] += q[2] * p[0] - q[0] * p[2]
             L[2] += q[0] * p[1] - q[1] * p[0]
-            if _drift(L, mom_ref, 4, mom_ref[8], mom_state[0]) > mom_tol or \
-                    _drift(p, mom_ref, 1, mom_ref[7], mom_state[0]) > mom_tol:
+            if _drift(L, mom_ref, 4, mom_ref[8], mom_state[0], mom_state[1]) > mom_tol or \
+                    _drift(p, mom_ref, 1, mom_ref[7], mom_state[0],
+                           mom_state[1] * math.sqrt(mom_ref[7] / max(mom_ref[8], 1e-300))) > mom_tol:
                 return MOMENTUM, k, steps
         if env_on:
             spd = math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5])
@@ -270,6 +273,13 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                     taus[st, 6 + i] = U[st, i]
                 for i in range(6):
                     taus[st, i] = U[st, ir + i]
+            if has_mom and nf:
+                # internal momentum exchanged by the gimbal torques (Simpson over the stage loads):
+                # a floor of the angular-momentum scale for motions between samples
+                imp = 0.0
+                for i in range(nf):
+                    imp += abs(U[0, i]) + 4.0 * abs(U[1, i]) + abs(U[2, i])
+                mom_state[1] += hs * imp / 6.0
             if has_fext:
                 for st in range(3):
                     for b in range(nbod):

@@ -151,8 +151,11 @@ DEFLECTION_LIMIT = 0.1
 RK4_LIMIT = 2.78
 #: a scene without external loads (gimbal torques, springs and gimbal controllers are internal)
 #: conserves the rigid tree's linear and angular momentum; a drift beyond this fraction of the
-#: momentum scale (the larger of |p0|, |H0| and sqrt(2 KE_max m) / sqrt(2 KE_max I)) stops the
-#: run. RK4 keeps it to ~1e-11 (sadacs.rigid), so 1e-6 is a failed integration, not rounding
+#: momentum scale (the larger of |p0|, |H0| and sqrt(2 KE_max m) / sqrt(2 KE_max I), KE_max
+#: followed at every sample; also the impulse of the gimbal torques so far, the momentum they
+#: exchanged, which a motion faster than the samples can hide from KE_max: for the linear momentum
+#: over the radius of gyration sqrt(I / m)) stops
+#: the run. RK4 keeps it to ~1e-11 (sadacs.rigid), so 1e-6 is a failed integration, not rounding
 MOMENTUM_TOL = 1e-6
 #: the momentum is checked every this many samples (and at the last)
 MOMENTUM_EVERY = 16
@@ -371,6 +374,10 @@ class Simulator:
         k0 = 0
 
         def rb_step(q, v, U, hs):
+            if mom is not None and nf:
+                # internal momentum exchanged by the gimbal torques (Simpson over the stage loads):
+                # a floor of the angular-momentum scale for motions between samples
+                mom["impulse"] += hs * float(np.sum(np.abs(U[0, :nf]) + 4.0 * np.abs(U[1, :nf]) + np.abs(U[2, :nf]))) / 6.0
             taus[:, 6:] = U[:, :nf]
             taus[:, :6] = U[:, ir:ir + 6]
             if has_wrench:
@@ -456,6 +463,9 @@ class Simulator:
                 yd = ydm + fb.D @ u_rate
             self._record(out[k], q, v, y, yd)
             bad = self._monitor(watch, q, y)
+            if mom is not None:
+                # the kinetic energy's maximum (the momentum scale) is followed at every sample
+                mom["ke_max"] = max(mom["ke_max"], rb.energy_momentum(self.packed, q, v)[0])
             if bad is None and mom is not None and (k % MOMENTUM_EVERY == 0 or k == N):
                 bad = self._momentum_check(mom, q, v)
             if bad is not None:
@@ -625,7 +635,7 @@ class Simulator:
         else:
             e, Bm, Cm, D = fp["no_fb"]
             fbargs = (False, e, e, e, e, e, e, e, e, Bm, Cm, D)
-        mom_state = np.array([fp["mom"]["ke_max"] if fp["mom"] is not None else 0.0])
+        mom_state = np.array([fp["mom"]["ke_max"], fp["mom"]["impulse"]] if fp["mom"] is not None else [0.0, 0.0])
         res = _loop.run_samples(
             k, k_stop, N, float(self.opts.step), int(self.opts.rigid_substeps), times,
             pk.I, pk.F, pk.work, pk.scratch, q, v,
@@ -641,7 +651,7 @@ class Simulator:
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
             fp["env_on"], fp["P_env"], env_acc)
         if fp["mom"] is not None:
-            fp["mom"]["ke_max"] = float(mom_state[0])
+            fp["mom"]["ke_max"], fp["mom"]["impulse"] = float(mom_state[0]), float(mom_state[1])
         return res
 
     # -- validity envelope: where the method's approximations hold ----------------------------------
@@ -696,7 +706,7 @@ class Simulator:
         ke, pe, p, L = rb.energy_momentum(self.packed, self.q0, self.v0)
         M = rb.mass_matrix(self.packed, self.q0)
         return {"H0": L, "p0": p, "mass": float(M[0, 0]),
-                "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke,
+                "inertia": float(np.linalg.eigvalsh(M[3:6, 3:6])[-1]), "ke_max": ke, "impulse": 0.0,
                 "E0": ke + pe if passive else None}
 
     def total_energy(self, q, v, eta, etad, fb) -> float:
@@ -719,9 +729,12 @@ class Simulator:
                 return ("rigid tree", f"the rigid energy grew to {E / mom['E0']:.4g} x its initial value in a "
                         f"passive scene (no loads, no controllers; tolerance {ENERGY_GROWTH:g}): the integration "
                         f"is unstable. " + self._divergence_hint())
-        for label, now, ref, m in (("angular", L, mom["H0"], mom["inertia"]),
-                                   ("linear", p, mom["p0"], mom["mass"])):
-            scale = max(float(np.linalg.norm(ref)), float(np.sqrt(2.0 * mom["ke_max"] * m)), 1e-300)
+        # floors: the gimbal torques' impulse, and for the linear momentum that impulse over the radius
+        # of gyration sqrt(I / m) (the linear momentum an angular one of that size carries)
+        lin_floor = mom["impulse"] * np.sqrt(mom["mass"] / max(mom["inertia"], 1e-300))
+        for label, now, ref, m, floor in (("angular", L, mom["H0"], mom["inertia"], mom["impulse"]),
+                                          ("linear", p, mom["p0"], mom["mass"], lin_floor)):
+            scale = max(float(np.linalg.norm(ref)), float(np.sqrt(2.0 * mom["ke_max"] * m)), floor, 1e-300)
             drift = float(np.linalg.norm(now - ref)) / scale
             if drift > MOMENTUM_TOL:
                 return ("rigid tree", f"{label} momentum drifted by {drift:.3g} of its scale in a scene "

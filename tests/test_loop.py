@@ -174,3 +174,19 @@ def test_a_flexible_scene_without_free_axes_and_a_tabulated_body_torque_runs_in_
     a, b = same_run(sim)
     assert np.abs(b.column("sensor.panel.tip.disp.z")).max() > 1e-5
     assert np.all(b.column("hinge.shoulder.angle2") == 0.0)
+
+
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_the_momentum_scale_sees_motions_between_the_checks(loop):
+    """A slew at a 0.1 s sample period is checked for momentum only at samples 0 and 15; its
+    kinetic energy peaks in between. The scale follows KE at every sample and the gimbal torques'
+    impulse, so RK4's ordinary drift is not called a failed integration (it was: 3.5e-6 of a
+    collapsed scale); a one-step rest-to-rest pulse (no sample sees it moving) likewise."""
+    sc = load_scenario(f"{LIB}/hub-plate.toml", ["solver.step=0.1", "solver.duration=1.5", "reference.step=1e-3"], "ci")
+    r = Simulator(sc).run(progress=False, loop=loop)
+    assert r.counters["steps"] == 15
+    raw = hub_raw()
+    raw["solver"]["duration"] = 0.01
+    raw["loads"][0]["profile"] = {"kind": "bang_bang", "peak": 0.2, "start": 0.0, "duration": 0.005}
+    r = Simulator(parse_scenario(raw)).run(progress=False, loop=loop)
+    assert r.counters["steps"] == 2

@@ -47,3 +47,12 @@ def test_fronts_without_overlap_are_matched_at_the_less_accurate_code_s_best():
     sp = speedups(fast, ref)
     assert len(sp) == 1 and sp[0]["error_level"] == pytest.approx(0.12)
     assert sp[0]["speedup"] == pytest.approx(0.28 / 0.03)
+
+
+def test_a_front_is_not_below_where_the_other_is_faster_between_its_own_points():
+    """The reference reaches 0.5 in 5 s where the fast solver needs its 10 s point: not below,
+    although at each of the fast front's own errors (1.0, 0.1) the reference is slower."""
+    fast = pareto(pts((1.0, 1.0), (0.1, 10.0)))
+    ref = pareto(pts((0.5, 5.0), (0.05, 100.0)))
+    assert _front_below(fast, ref) is False
+    assert min(s["speedup"] for s in speedups(fast, ref)) == pytest.approx(0.5)

@@ -8,7 +8,7 @@ import numba as nb
 import numpy as np
 
 from .model import _F_R0, _F_P0, _F_M, _F_H, _F_IO, _F_K, _F_D, _R, _P, _S, _V, _C, _IA, _PA, _U, _DI, _UU, _A, _IN, _H, _UD
-from .so3 import _dexpinv_into, _exp_so3_into, _quat_to_R
+from .so3 import _dexpinv_into, _exp_so3_into, _quat_mul, _quat_to_R
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -608,18 +608,7 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
     else:
         dw = math.cos(0.5 * th)
         s = math.sin(0.5 * th) / th
-    bw = dw
-    bx = s * px
-    by = s * py
-    bz = s * pz
-    aw = q[3]
-    ax_ = q[4]
-    ay = q[5]
-    az = q[6]
-    nw = aw * bw - ax_ * bx - ay * by - az * bz
-    nx = aw * bx + ax_ * bw + ay * bz - az * by
-    ny = aw * by - ax_ * bz + ay * bw + az * bx
-    nz = aw * bz + ax_ * by - ay * bx + az * bw
+    nw, nx, ny, nz = _quat_mul(q[3], q[4], q[5], q[6], dw, s * px, s * py, s * pz)
     n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
     qout[3] = nw / n
     qout[4] = nx / n

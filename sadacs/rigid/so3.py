@@ -106,6 +106,15 @@ def quat_of(R, out):
 
 
 @nb.njit(**_JIT)
+def _quat_mul(aw, ax, ay, az, bw, bx, by, bz):
+    """The Hamilton product a * b of quaternions [w, x, y, z] (as scalars, allocation-free)."""
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@nb.njit(**_JIT)
 def rotvec_of_composition(R, phi, out):
     q = np.empty(4)
     quat_of(R, q)
@@ -118,11 +127,7 @@ def rotvec_of_composition(R, phi, out):
     else:
         s = math.sin(0.5 * th) / th
         bw, bx, by, bz = math.cos(0.5 * th), s * phi[0], s * phi[1], s * phi[2]
-    aw, ax, ay, az = q[0], q[1], q[2], q[3]
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
+    w, x, y, z = _quat_mul(q[0], q[1], q[2], q[3], bw, bx, by, bz)
     if w < 0:
         w, x, y, z = -w, -x, -y, -z
     v = math.sqrt(x * x + y * y + z * z)

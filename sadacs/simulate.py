@@ -465,9 +465,10 @@ class Simulator:
             bad = self._monitor(watch, q, y)
             if mom is not None:
                 # the kinetic energy's maximum (the momentum scale) is followed at every sample
-                mom["ke_max"] = max(mom["ke_max"], rb.energy_momentum(self.packed, q, v)[0])
-            if bad is None and mom is not None and (k % MOMENTUM_EVERY == 0 or k == N):
-                bad = self._momentum_check(mom, q, v)
+                em = rb.energy_momentum(self.packed, q, v)
+                mom["ke_max"] = max(mom["ke_max"], em[0])
+                if bad is None and (k % MOMENTUM_EVERY == 0 or k == N):
+                    bad = self._momentum_check(mom, q, v, em)
             if bad is not None:
                 raise failed(k, times[k], *bad)
             if P_env is not None:
@@ -718,8 +719,10 @@ class Simulator:
         y = (fb.Cm @ eta)[:self.n_free]
         return ke + pe + fb.energy(eta, etad) + float(self.k_axis @ (q[7:] * y))
 
-    def _momentum_check(self, mom, q, v):
-        ke, pe, p, L = rb.energy_momentum(self.packed, q, v)
+    def _momentum_check(self, mom, q, v, em=None):
+        """(where, cause) if the momentum or the passive energy left its bound at (q, v), else
+        None; ``em``: ``rigid.energy_momentum`` at (q, v) if the caller has it."""
+        ke, pe, p, L = rb.energy_momentum(self.packed, q, v) if em is None else em
         mom["ke_max"] = max(mom["ke_max"], ke)
         if mom["E0"] is not None:
             # a passive scene (no load, no controller) cannot gain energy: springs keep it, dampers

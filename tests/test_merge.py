@@ -280,3 +280,34 @@ def test_rigid_mode_count(d):
     assert m0.n_rigid == 6 + n_free
     m1 = system_modes(merge(system, springs=True), system)
     assert m1.n_rigid == 6 + n_free - n_sprung
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tree(), st.floats(-0.8, 0.8))
+def test_merge_equals_the_congruence_sum_of_its_body_maps(d, dtheta):
+    """merge() scatters the angle-independent blocks once per system (merge._Static) and adds
+    only the coupling blocks per configuration: the result is sum_b L_b^T M_b L_b (and K, with
+    the springs on the flexible angles) computed from the body maps directly
+    (BodyMap.congruence), at the first merge and at a second configuration of the same system."""
+    sc = parse_scenario(d)
+    system = build_system(sc, cache_dir=False)
+    for angles in (system.initial_angles(), system.initial_angles() + dtheta):
+        for springs in (False, True):
+            try:
+                m = merge(system, angles, springs=springs)
+            except ValueError:              # a configuration in gimbal lock
+                continue
+            M = np.zeros_like(m.M)
+            K = np.zeros_like(m.K)
+            for b, c in enumerate(system.comps):
+                m.L[b].congruence(c.M, M)
+                if not c.rigid:
+                    m.L[b].congruence(c.K, K)
+            M, K = 0.5 * (M + M.T), 0.5 * (K + K.T)
+            if springs:
+                for hd in system.hinges:
+                    for a in np.flatnonzero(hd.free):
+                        i = m.theta_index[hd.free_index[a]]
+                        K[i, i] += hd.stiffness[a]
+            assert np.allclose(m.M, M, rtol=0, atol=1e-13 * np.abs(M).max())
+            assert np.allclose(m.K, K, rtol=0, atol=1e-13 * max(np.abs(K).max(), 1e-300))

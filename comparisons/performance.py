@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CLS = ROOT / "comparisons" / "scenarios" / "closed-loop-slew.toml"
 
 
-def sweep_time(points: int, workers: int) -> tuple[float, int]:
+def sweep_time(points: int, workers: int) -> float:
     """Wall time (s) of ``sadacs sweep`` over ``points`` kp values of closed-loop-slew (ci)."""
     kps = np.linspace(100.0, 600.0, points)
     vary = "controllers.0.kp=[" + ",".join(f"{k:.6g}" for k in kps) + "]"
@@ -46,9 +46,7 @@ def sweep_time(points: int, workers: int) -> tuple[float, int]:
         dt = time.perf_counter() - t0
         if r.returncode != 0:
             raise RuntimeError(f"sweep failed ({r.returncode}): {r.stderr[-2000:]}")
-        import pandas as pd
-        n = len(pd.read_csv(out))
-    return dt, n
+    return dt
 
 
 def machine() -> str:
@@ -76,7 +74,7 @@ def main(argv=None):
         m = json.loads(store.read_text())
     else:
         m = {"bench": bench_simulate.main(["--repeats", str(args.repeats)]),
-             "sweep_1": sweep_time(args.points, 1)[0], "sweep_2": sweep_time(args.points, 2)[0],
+             "sweep_1": sweep_time(args.points, 1), "sweep_2": sweep_time(args.points, 2),
              "points": args.points, "machine": machine(), "date": time.strftime("%Y-%m-%d")}
         store.write_text(json.dumps(m, indent=1, default=float))
     rows = {r["scenario"]: r for r in m["bench"]}

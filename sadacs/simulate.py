@@ -426,7 +426,7 @@ class Simulator:
                 k0 = k
                 U3, cmds = self.tabulate(k, min(N, k + self.CHUNK), times, nsub)
                 if fast is not None:
-                    fast["gp_ang"], fast["gp_rate"] = self._command_tables(cmds, len(U3))
+                    fast["gp_ang"], fast["gp_rate"] = self._command_tables(cmds, len(U3), fast["gp_index"])
             if fast is not None and (k == N or not seg_ends[k]):
                 nxt = next((kk for kk in split_steps if kk >= k), N)
                 k_stop = min(k0 + len(U3), nxt) if k < N else N + 1
@@ -583,7 +583,8 @@ class Simulator:
                 r0[c] = -1 if ix is None else ix
             else:
                 idx[c], r0[c], pt[c] = ix, ex[0], ex[1]
-        gp = [c for c in sc.controllers if c.kind == "gimbal_pd" and c.sampled]
+        gp_index = [i for i, c in enumerate(sc.controllers) if c.kind == "gimbal_pd" and c.sampled]
+        gp = [sc.controllers[i] for i in gp_index]
         gp_i = np.array([s.hinges[s.hinge_index(c.hinge)].free_index[c.axis - 1] for c in gp], np.int64)
         gp_ref0 = np.array([s.hinges[s.hinge_index(c.hinge)].angles[c.axis - 1] for c in gp], float)
         at = self.attitude_ctrl
@@ -599,7 +600,7 @@ class Simulator:
             "wr_p": f64([p for _, p in self.wrench_targets], -1, 3),
             "wr_c0": np.array([self.i_root + 6 + 6 * j for j in range(len(self.wrench_targets))], np.int64),
             "gp_i": gp_i, "gp_kp": f64([c.kp for c in gp], -1), "gp_kd": f64([c.kd for c in gp], -1),
-            "gp_ref0": gp_ref0,
+            "gp_ref0": gp_ref0, "gp_index": gp_index,
             "at_kp": f64([c.kp for c in at], -1), "at_kd": f64([c.kd for c in at], -1),
             "at_RcT": f64([quat_to_matrix(c.attitude).T for c in at], -1, 3, 3),
             "root_rows": -1 if self.root_rows is None else int(self.root_rows),
@@ -617,9 +618,10 @@ class Simulator:
                       np.zeros((self.n_out, self.n_in))),
         }
 
-    def _command_tables(self, cmds, n) -> tuple[np.ndarray, np.ndarray]:
-        """(angle, rate) commands of the sampled gimbal controllers over a table, (n_ctrl, n)."""
-        idx = [i for i, c in enumerate(self.sc.controllers) if c.kind == "gimbal_pd" and c.sampled]
+    @staticmethod
+    def _command_tables(cmds, n, idx) -> tuple[np.ndarray, np.ndarray]:
+        """(angle, rate) commands of the sampled gimbal controllers ``idx`` (their positions in
+        ``scenario.controllers``) over a table, (len(idx), n)."""
         ang = np.zeros((len(idx), n))
         rate = np.zeros((len(idx), n))
         for j, i in enumerate(idx):

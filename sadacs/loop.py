@@ -31,7 +31,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .rigid.kernels import _energy_momentum_core, _fk_core, _step_core
+from .rigid.kernels import _energy_momentum_from_kin, _fk_from_kin, _kin, _step_core
 from .rigid.so3 import _quat_to_R, quat_of, rotvec_of_composition
 
 #: return codes of :func:`run_samples`
@@ -40,7 +40,7 @@ DONE, UPDATE, MONITOR, MOMENTUM, NONFINITE = 0, 1, 2, 3, 4
 _JIT = dict(cache=True, error_model="numpy")
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm):
     """y = Cm eta + D u_prev, yd = Cm etad + D u_rate (eq 23 and its rate), ydm = Cm etad
     (zero without a FB)."""
@@ -69,7 +69,7 @@ def _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm):
         ydm[i] = sd
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def _drift(now, ref, o, m, ke_max, floor):
     """|now - ref[o:o+3]| over the momentum scale max(|ref|, sqrt(2 KE_max m), floor)."""
     nref = 0.0
@@ -80,12 +80,13 @@ def _drift(now, ref, o, m, ke_max, floor):
     return math.sqrt(dn) / max(math.sqrt(nref), math.sqrt(2.0 * ke_max * m), floor, 1e-300)
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_idx, rec_r0, rec_pt,
             rec_extra, row, tmp):
-    """One output row from the rigid state and the FB outputs (Simulator._record)."""
+    """One output row from the rigid state and the FB outputs (Simulator._record); W holds the
+    kinematics of (q, v) if ``needs_kin``."""
     if needs_kin:
-        _fk_core(I, F, q, v, True, W, Rk, pk, tw)
+        _fk_from_kin(I, F, q, True, W, I.shape[0] - Rk.shape[0], Rk, pk, tw)
     for c in range(rec_kind.shape[0]):
         kind = rec_kind[c]
         col = rec_col[c]
@@ -174,6 +175,11 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
     for k in range(k_first, k_stop):
         # 1. total motion, recorded
         _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm)
+        # the link kinematics of (q, v), computed once for the record, the momentum check and
+        # the first stage of the rigid step (W holds them until that stage's ABA)
+        kin_ready = needs_kin or has_mom
+        if kin_ready:
+            _kin(I, F, q[7:], v, W, nf + 1, True)
         _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_idx, rec_r0, rec_pt,
                 rec_extra, out[k], tmp)
         # 2. monitor
@@ -189,7 +195,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 return MONITOR, k, steps
         if has_mom:
             # the kinetic energy's maximum (the momentum scale) is followed at every sample
-            _energy_momentum_core(I, F, q[7:], v, W, emo)
+            _energy_momentum_from_kin(F, q[7:], W, nf + 1, emo)
             ke = emo[0]
             if ke > mom_state[0]:
                 mom_state[0] = ke
@@ -300,7 +306,14 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                         fext[st, kb, 3] += U[st, c0 + 3] + (py * Fz - pz * Fy)
                         fext[st, kb, 4] += U[st, c0 + 4] + (pz * Fx - px * Fz)
                         fext[st, kb, 5] += U[st, c0 + 5] + (px * Fy - py * Fx)
-            _step_core(I, F, q, v, hs, taus, fext, has_fext, W, Z, qn, vn)
+            # the flags passed as constants: numba then compiles the step for each case and drops
+            # the dead branches (~20 % of a hub-plate step)
+            if has_fext:
+                _step_core(I, F, q, v, hs, taus, fext, True, W, Z, qn, vn, kin_ready and s == 0)
+            elif kin_ready and s == 0:
+                _step_core(I, F, q, v, hs, taus, fext, False, W, Z, qn, vn, True)
+            else:
+                _step_core(I, F, q, v, hs, taus, fext, False, W, Z, qn, vn, False)
             for i in range(q.shape[0]):
                 q[i] = qn[i]
             for i in range(nv):

@@ -232,5 +232,5 @@ def integrate(tree, q0, v0, h, n_steps, tau_fn=None):
             else:
                 taus[k] = r
                 fx[k] = 0.0
-        _step_core(pt.I, pt.F, Q[s], V[s], h, taus, fx, has, pt.work, pt.scratch, Q[s + 1], V[s + 1])
+        _step_core(pt.I, pt.F, Q[s], V[s], h, taus, fx, has, pt.work, pt.scratch, Q[s + 1], V[s + 1], False)
     return t, Q, V

@@ -10,10 +10,18 @@ import numpy as np
 from .model import _F_R0, _F_P0, _F_M, _F_H, _F_IO, _F_K, _F_D, _R, _P, _S, _V, _C, _IA, _PA, _U, _DI, _UU, _A, _IN, _H, _UD
 from .so3 import _dexpinv_into, _exp_so3_into, _quat_mul, _quat_to_R
 
-_JIT = dict(cache=True, error_model="numpy")
+# fastmath "contract" lets LLVM fuse a * b + c into one FMA instruction (one rounding instead of
+# two: never less accurate) and nothing else of fastmath (no reassociation, no finite-math
+# assumptions). On this x86-64 machine it makes the RKMK4 step ~25 % faster. The Python loop
+# calls the same kernels, so both loops still share the rigid arithmetic bit for bit.
+_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})
+# The kinematics, the bias force and the ABA are inlined into their callers (inline="always",
+# numba IR level): a call between compiled functions passes its array views with reference
+# counting, and at the 2-7 links of our trees that overhead was a third of an RKMK4 step
+# (hub-plate: 4.1 -> 2.4 us a step, same arithmetic).
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def _kin(I, F, th, v, W, nl, with_vel):
     """Link poses in the root frame, motion axes, rigid inertias about the root origin and
     (if with_vel) spatial velocities and velocity-product accelerations."""
@@ -160,7 +168,7 @@ def _inertia_apply(W, i, m, x, y, out):
     out[5] = m * y[2] - (hx * x[1] - hy * x[0])
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def _bias_force(W, i, m, out):
     """out = V_i x_f (I_i V_i) (velocity-product force of the rigid link)."""
     w0 = W[i, _V]
@@ -198,36 +206,46 @@ def _add_fext(I, F, fext, W, nl, nb_, col, sign):
         if not nz:
             continue
         L = I[nl + b, 0]
-        # R_rb = R_L @ Rb ; p_rb = p_L + R_L @ pb
-        Rrb = np.empty(9)
-        prb = np.empty(3)
+        # p_rb = p_L + R_L @ pb ; the wrench turned to root axes by R_rb = R_L @ Rb, taken
+        # column by column (no temporaries)
+        fr0 = fr1 = fr2 = 0.0
+        nr0 = nr1 = nr2 = 0.0
         for r in range(3):
             acc = W[L, _P + r]
             for k in range(3):
                 acc += W[L, _R + 3 * r + k] * F[nl + b, _F_P0 + k]
-            prb[r] = acc
+            fs = 0.0
+            ns = 0.0
             for c in range(3):
                 s = 0.0
                 for k in range(3):
                     s += W[L, _R + 3 * r + k] * F[nl + b, _F_R0 + 3 * k + c]
-                Rrb[3 * r + c] = s
-        fr = np.empty(3)
-        nr = np.empty(3)
-        for r in range(3):
-            fr[r] = Rrb[3 * r] * fext[b, 0] + Rrb[3 * r + 1] * fext[b, 1] + Rrb[3 * r + 2] * fext[b, 2]
-            nr[r] = Rrb[3 * r] * fext[b, 3] + Rrb[3 * r + 1] * fext[b, 4] + Rrb[3 * r + 2] * fext[b, 5]
-        nr[0] += prb[1] * fr[2] - prb[2] * fr[1]
-        nr[1] += prb[2] * fr[0] - prb[0] * fr[2]
-        nr[2] += prb[0] * fr[1] - prb[1] * fr[0]
-        for k in range(3):
-            W[L, col + k] += sign * nr[k]
-            W[L, col + 3 + k] += sign * fr[k]
+                fs += s * fext[b, c]
+                ns += s * fext[b, 3 + c]
+            if r == 0:
+                p0, fr0, nr0 = acc, fs, ns
+            elif r == 1:
+                p1, fr1, nr1 = acc, fs, ns
+            else:
+                p2, fr2, nr2 = acc, fs, ns
+        nr0 += p1 * fr2 - p2 * fr1
+        nr1 += p2 * fr0 - p0 * fr2
+        nr2 += p0 * fr1 - p1 * fr0
+        W[L, col] += sign * nr0
+        W[L, col + 1] += sign * nr1
+        W[L, col + 2] += sign * nr2
+        W[L, col + 3] += sign * fr0
+        W[L, col + 4] += sign * fr1
+        W[L, col + 5] += sign * fr2
 
 
-@nb.njit(**_JIT)
-def _aba_core(I, F, th, v, tau, fext, has_fext, W, out):
+@nb.njit(inline="always", **_JIT)
+def _aba_core(I, F, th, v, tau, fext, has_fext, W, out, kin_ready):
+    """Forward dynamics (articulated-body algorithm) into out; ``kin_ready``: W already holds
+    the kinematics of (th, v) with velocities (``_kin``), which is then not recomputed."""
     nl = v.shape[0] - 5
-    _kin(I, F, th, v, W, nl, True)
+    if not kin_ready:
+        _kin(I, F, th, v, W, nl, True)
     tmp = W[0, _UD:_UD + 6]         # scratch (columns the serial kernels do not use otherwise)
     for i in range(nl):
         m = F[i, _F_M]
@@ -344,7 +362,7 @@ def _fd_entry(I, F, q, v, tau, fext, has_fext, W, out):
         raise ValueError("q, v, tau must be 1-D")
     if q.shape[0] != nl + 6 or v.shape[0] != nl + 5 or tau.shape[0] != nl + 5:
         raise ValueError("q, v, tau have the wrong lengths for this tree (nq = 7 + nf, nv = 6 + nf)")
-    _aba_core(I, F, q[7:], v, tau, fext, has_fext, W, out)
+    _aba_core(I, F, q[7:], v, tau, fext, has_fext, W, out, False)
 
 
 @nb.njit(**_JIT)
@@ -455,19 +473,41 @@ def _energy_momentum_core(I, F, th, v, W, out):
     """out = [kinetic energy, spring energy, h_ang (3, about root origin), h_lin (3)], root axes."""
     nl = v.shape[0] - 5
     _kin(I, F, th, v, W, nl, True)
-    tmp = np.empty(6)
+    _energy_momentum_from_kin(F, th, W, nl, out)
+
+
+@nb.njit(**_JIT)
+def _energy_momentum_from_kin(F, th, W, nl, out):
+    """:func:`_energy_momentum_core` from the kinematics (with velocities) already in W."""
     ke = 0.0
     for k in range(6):
         out[2 + k] = 0.0
     for i in range(nl):
         m = F[i, _F_M]
         if m > 0.0:
-            x = (W[i, _V], W[i, _V + 1], W[i, _V + 2])
-            y = (W[i, _V + 3], W[i, _V + 4], W[i, _V + 5])
-            _inertia_apply(W, i, m, x, y, tmp)
-            for k in range(6):
-                ke += W[i, _V + k] * tmp[k]
-                out[2 + k] += tmp[k]
+            # (I_i V_i) = [IN w + h x u ; m u - h x w]
+            w0 = W[i, _V]
+            w1 = W[i, _V + 1]
+            w2 = W[i, _V + 2]
+            u0 = W[i, _V + 3]
+            u1 = W[i, _V + 4]
+            u2 = W[i, _V + 5]
+            hx = W[i, _H]
+            hy = W[i, _H + 1]
+            hz = W[i, _H + 2]
+            n0 = W[i, _IN] * w0 + W[i, _IN + 1] * w1 + W[i, _IN + 2] * w2 + (hy * u2 - hz * u1)
+            n1 = W[i, _IN + 3] * w0 + W[i, _IN + 4] * w1 + W[i, _IN + 5] * w2 + (hz * u0 - hx * u2)
+            n2 = W[i, _IN + 6] * w0 + W[i, _IN + 7] * w1 + W[i, _IN + 8] * w2 + (hx * u1 - hy * u0)
+            f0 = m * u0 - (hy * w2 - hz * w1)
+            f1 = m * u1 - (hz * w0 - hx * w2)
+            f2 = m * u2 - (hx * w1 - hy * w0)
+            ke += w0 * n0 + w1 * n1 + w2 * n2 + u0 * f0 + u1 * f1 + u2 * f2
+            out[2] += n0
+            out[3] += n1
+            out[4] += n2
+            out[5] += f0
+            out[6] += f1
+            out[7] += f2
     pe = 0.0
     for i in range(1, nl):
         pe += 0.5 * F[i, _F_K] * th[i - 1] * th[i - 1]
@@ -478,9 +518,17 @@ def _energy_momentum_core(I, F, th, v, W, out):
 @nb.njit(**_JIT)
 def _fk_core(I, F, q, v, with_vel, W, Rout, pout, twist):
     nl = q.shape[0] - 6
+    _kin(I, F, q[7:], v, W, nl, with_vel)
+    _fk_from_kin(I, F, q, with_vel, W, nl, Rout, pout, twist)
+
+
+@nb.njit(**_JIT)
+def _fk_from_kin(I, F, q, with_vel, W, nl, Rout, pout, twist):
+    """Body poses (Rout, pout: inertial) and twists (body axes [v, w]) from the link kinematics
+    already in W (:func:`_kin` at q's angles, with velocities if ``with_vel``). Each body's
+    pose in the root frame is built in its output rows, its twist taken from it, and then it is
+    carried to the inertial frame by the root attitude (no temporaries)."""
     nb_ = Rout.shape[0]
-    th = q[7:]
-    _kin(I, F, th, v, W, nl, with_vel)
     w0 = q[3]
     x = q[4]
     y = q[5]
@@ -490,62 +538,61 @@ def _fk_core(I, F, q, v, with_vel, W, Rout, pout, twist):
     x /= n
     y /= n
     z /= n
-    R0 = np.empty((3, 3))
-    R0[0, 0] = 1 - 2 * (y * y + z * z)
-    R0[0, 1] = 2 * (x * y - w0 * z)
-    R0[0, 2] = 2 * (x * z + w0 * y)
-    R0[1, 0] = 2 * (x * y + w0 * z)
-    R0[1, 1] = 1 - 2 * (x * x + z * z)
-    R0[1, 2] = 2 * (y * z - w0 * x)
-    R0[2, 0] = 2 * (x * z - w0 * y)
-    R0[2, 1] = 2 * (y * z + w0 * x)
-    R0[2, 2] = 1 - 2 * (x * x + y * y)
-    Rrb = np.empty((3, 3))
-    prb = np.empty(3)
-    w = np.empty(3)
-    u = np.empty(3)
+    a00 = 1 - 2 * (y * y + z * z)
+    a01 = 2 * (x * y - w0 * z)
+    a02 = 2 * (x * z + w0 * y)
+    a10 = 2 * (x * y + w0 * z)
+    a11 = 1 - 2 * (x * x + z * z)
+    a12 = 2 * (y * z - w0 * x)
+    a20 = 2 * (x * z - w0 * y)
+    a21 = 2 * (y * z + w0 * x)
+    a22 = 1 - 2 * (x * x + y * y)
     for b in range(nb_):
         L = I[nl + b, 0]
+        R = Rout[b]
+        p = pout[b]
+        # in the root frame: p = p_L + R_L pb, R = R_L Rb
         for r in range(3):
             acc = W[L, _P + r]
             for k in range(3):
                 acc += W[L, _R + 3 * r + k] * F[nl + b, _F_P0 + k]
-            prb[r] = acc
+            p[r] = acc
             for c in range(3):
                 s = 0.0
                 for k in range(3):
                     s += W[L, _R + 3 * r + k] * F[nl + b, _F_R0 + 3 * k + c]
-                Rrb[r, c] = s
-        for r in range(3):
-            acc = q[r]
-            for k in range(3):
-                acc += R0[r, k] * prb[k]
-            pout[b, r] = acc
-            for c in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += R0[r, k] * Rrb[k, c]
-                Rout[b, r, c] = s
+                R[r, c] = s
         if with_vel:
-            for k in range(3):
-                w[k] = W[L, _V + k]
-            # velocity of the body origin = v_O + w x p
-            u[0] = W[L, _V + 3] + w[1] * prb[2] - w[2] * prb[1]
-            u[1] = W[L, _V + 4] + w[2] * prb[0] - w[0] * prb[2]
-            u[2] = W[L, _V + 5] + w[0] * prb[1] - w[1] * prb[0]
+            wx = W[L, _V]
+            wy = W[L, _V + 1]
+            wz = W[L, _V + 2]
+            # velocity of the body origin = v_O + w x p, both to body axes (R^T)
+            ux = W[L, _V + 3] + wy * p[2] - wz * p[1]
+            uy = W[L, _V + 4] + wz * p[0] - wx * p[2]
+            uz = W[L, _V + 5] + wx * p[1] - wy * p[0]
             for c in range(3):
-                su = 0.0
-                sw = 0.0
-                for k in range(3):
-                    su += Rrb[k, c] * u[k]
-                    sw += Rrb[k, c] * w[k]
-                twist[b, c] = su
-                twist[b, 3 + c] = sw
+                twist[b, c] = R[0, c] * ux + R[1, c] * uy + R[2, c] * uz
+                twist[b, 3 + c] = R[0, c] * wx + R[1, c] * wy + R[2, c] * wz
+        # to the inertial frame: p = r_root + A p, R = A R
+        p0 = p[0]
+        p1 = p[1]
+        p2 = p[2]
+        p[0] = q[0] + a00 * p0 + a01 * p1 + a02 * p2
+        p[1] = q[1] + a10 * p0 + a11 * p1 + a12 * p2
+        p[2] = q[2] + a20 * p0 + a21 * p1 + a22 * p2
+        for c in range(3):
+            r0 = R[0, c]
+            r1 = R[1, c]
+            r2 = R[2, c]
+            R[0, c] = a00 * r0 + a01 * r1 + a02 * r2
+            R[1, c] = a10 * r0 + a11 * r1 + a12 * r2
+            R[2, c] = a20 * r0 + a21 * r1 + a22 * r2
 
 
 @nb.njit(**_JIT)
-def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
-    """One RKMK4 step (classical RK4 tableau; root attitude on SO(3) via dexpinv).
+def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout, kin_ready):
+    """One RKMK4 step (classical RK4 tableau; root attitude on SO(3) via dexpinv). ``kin_ready``:
+    W holds the kinematics of (q, v) already (the first stage does not recompute them).
 
     Scratch rows of Z (16, max(nv, 12)): 0-3 stage accelerations, 4-7 stage velocities, 8 stage
     velocity, 9 stage angles, 10 stage tau, 11 stage phi, 12-13 K_phi / K_r (4 x 3 each)."""
@@ -576,7 +623,8 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
             Z[10, k] = taus[li, k]
         for k in range(nf):
             Z[10, 6 + k] = taus[li, 6 + k] - F[1 + k, _F_K] * Z[9, k] - F[1 + k, _F_D] * Z[8, 6 + k]
-        _aba_core(I, F, Z[9, :nf], Z[8, :nv], Z[10, :nv], fexts[li], has_fext, W, Z[st, :nv])
+        _aba_core(I, F, Z[9, :nf], Z[8, :nv], Z[10, :nv], fexts[li], has_fext, W, Z[st, :nv],
+                  kin_ready and st == 0)
         for k in range(nv):
             Z[4 + st, k] = Z[8, k]
         # K_phi = dexpinv(phi, omega) ; K_r = R0 exp(phi) v_lin
@@ -626,7 +674,7 @@ def _step_entry(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout):
         raise ValueError("tau_stages must have shape (3, nv)")
     if fexts.ndim != 3 or fexts.shape[0] != 3 or fexts.shape[2] != 6:
         raise ValueError("f_ext_stages must have shape (3, nbodies, 6)")
-    _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout)
+    _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout, False)
 
 
 @nb.njit(**_JIT)
@@ -639,4 +687,4 @@ def _integrate_free(I, F, q0, v0, h, n, W, Z, Q, V):
     Q[0] = q0
     V[0] = v0
     for s in range(n):
-        _step_core(I, F, Q[s], V[s], h, taus, fexts, False, W, Z, Q[s + 1], V[s + 1])
+        _step_core(I, F, Q[s], V[s], h, taus, fexts, False, W, Z, Q[s + 1], V[s + 1], False)

@@ -11,9 +11,8 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})   # as kernels._JIT
 
 
 @nb.njit(**_JIT)
@@ -76,7 +75,8 @@ def _quat_to_R(q, R):
 
 
 @nb.njit(**_JIT)
-def quat_of(R, out):
+def _quat_of_s(R):
+    """The unit quaternion (w, x, y, z), w >= 0, of rotation matrix R (Shepperd), as scalars."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     k = 0
     best = tr
@@ -99,10 +99,12 @@ def quat_of(R, out):
     if w < 0:
         w, x, y, z = -w, -x, -y, -z
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    out[0] = w / n
-    out[1] = x / n
-    out[2] = y / n
-    out[3] = z / n
+    return w / n, x / n, y / n, z / n
+
+
+@nb.njit(**_JIT)
+def quat_of(R, out):
+    out[0], out[1], out[2], out[3] = _quat_of_s(R)
 
 
 @nb.njit(**_JIT)
@@ -116,8 +118,7 @@ def _quat_mul(aw, ax, ay, az, bw, bx, by, bz):
 
 @nb.njit(**_JIT)
 def rotvec_of_composition(R, phi, out):
-    q = np.empty(4)
-    quat_of(R, q)
+    aw, ax, ay, az = _quat_of_s(R)
     # quaternion of exp(phi)
     th = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
     if th < 1e-12:
@@ -127,7 +128,7 @@ def rotvec_of_composition(R, phi, out):
     else:
         s = math.sin(0.5 * th) / th
         bw, bx, by, bz = math.cos(0.5 * th), s * phi[0], s * phi[1], s * phi[2]
-    w, x, y, z = _quat_mul(q[0], q[1], q[2], q[3], bw, bx, by, bz)
+    w, x, y, z = _quat_mul(aw, ax, ay, az, bw, bx, by, bz)
     if w < 0:
         w, x, y, z = -w, -x, -y, -z
     v = math.sqrt(x * x + y * y + z * z)

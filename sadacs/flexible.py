@@ -160,6 +160,23 @@ def step_modal(d: Discretization, eta, v, f0, f1, eta_out, v_out) -> None:
     v_out[:] = d.a21 * eta + d.a22 * v + d.g0v * f0 + d.g1v * f1
 
 
+_BLOCKS: dict = {}
+
+
+def _block_diagonal(comps, which: str) -> np.ndarray:
+    """The bodies' reduced M or K (``which``) as one block-diagonal matrix, cached per tuple of
+    components (a system's; its components are immutable)."""
+    key = (id(comps), which)
+    hit = _BLOCKS.get(key)
+    if hit is not None and hit[0] is comps:
+        return hit[1]
+    A = sla.block_diag(*[getattr(c, which) for c in comps])
+    if len(_BLOCKS) > 64:
+        _BLOCKS.clear()
+    _BLOCKS[key] = (comps, A)
+    return A
+
+
 def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):
     """Carry the flexible state across a mode update through the component coordinates.
 
@@ -175,37 +192,30 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):
     displacement the truncated modes held instead of dropping (or doubling) it. Returns
     (eta_new, v_new, info): energies before/after and the mass-weighted relative projection
     residuals of displacement and velocity."""
-    Ms = [c.M for c in comps]
-    Ks = [c.K for c in comps]
+    # the component matrices block-diagonal and the body maps stacked: the sums over bodies
+    # below are then single products (z = L x for all bodies at once)
+    Mb = _block_diagonal(comps, "M")
+    Kb = _block_diagonal(comps, "K")
+    Lo, Ln = old.merged.L_stack, new.merged.L_stack
 
     quasi = u is not None and old.X is not None and new.X is not None
 
     def carry(q, W, stiffness):
         x_old = old.S @ q
         if stiffness and quasi:
-            x_old = x_old + old.X @ u
-            x_res_new = new.X @ u
-        f = np.zeros(new.merged.nx)
-        zs = []
-        for Lo, Ln, Wb in zip(old.merged.L, new.merged.L, W):
+            z = Lo @ (x_old + old.X @ u) - Ln @ (new.X @ u)
+        else:
             z = Lo @ x_old
-            if stiffness and quasi:
-                z = z - Ln @ x_res_new
-            zs.append(z)
-            f += Ln.T @ (Wb @ z)
-        q_new = new.S.T @ f
+        q_new = new.S.T @ (Ln.T @ (W @ z))
         if stiffness:
             q_new = q_new / np.maximum(new.omega ** 2, 1e-300)
-        x_new = new.S @ q_new
-        num = rem = 0.0
-        for z, Ln, Mb in zip(zs, new.merged.L, Ms):
-            dz = z - Ln @ x_new
-            num += float(z @ (Mb @ z))
-            rem += float(dz @ (Mb @ dz))
+        dz = z - Ln @ (new.S @ q_new)
+        num = float(z @ (Mb @ z))
+        rem = float(dz @ (Mb @ dz))
         return q_new, (np.sqrt(rem / num) if num > 0 else 0.0)
 
-    eta_n, res_x = carry(eta, Ks, True)
-    v_n, res_v = carry(v, Ms, False)
+    eta_n, res_x = carry(eta, Kb, True)
+    v_n, res_v = carry(v, Mb, False)
     info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
             "residual_disp": res_x, "residual_vel": res_v}
     return eta_n, v_n, info

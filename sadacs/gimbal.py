@@ -39,13 +39,26 @@ def rot_axis(axis: int, angle: float) -> np.ndarray:
     The paper's direction-cosine matrix of the same elementary rotation is its transpose.
     """
     c, s = np.cos(angle), np.sin(angle)
-    R = np.eye(3)
+    R = np.zeros((3, 3))          # (np.eye costs ~20x more than this whole function's arithmetic)
     i, j = (axis + 1) % 3, (axis + 2) % 3
+    R[axis, axis] = 1.0
     R[i, i] = c
     R[j, j] = c
     R[i, j] = -s
     R[j, i] = s
     return R
+
+
+def euler_and_Pi(axes, angles) -> tuple[np.ndarray, np.ndarray]:
+    """(``R_pq``, ``Pi``) of :func:`euler_matrix` and :func:`Pi_matrix` from one set of elementary
+    rotations (a mode update needs both at every hinge)."""
+    R1 = rot_axis(axes[0], angles[0])
+    R12 = R1 @ rot_axis(axes[1], angles[1])
+    P = np.zeros((3, 3))
+    P[axes[0], 0] = 1.0
+    P[:, 1] = R1[:, axes[1]]
+    P[:, 2] = R12[:, axes[2]]
+    return R12 @ rot_axis(axes[2], angles[2]), P
 
 
 def euler_matrix(axes, angles) -> np.ndarray:
@@ -60,18 +73,13 @@ def T321(axes, angles) -> np.ndarray:
 
 def Pi_matrix(axes, angles) -> np.ndarray:
     """Paper eq 5: ``w_p = Pi @ THdot`` (3, 3), columns are the gimbal axes in the p triad."""
-    R1 = rot_axis(axes[0], angles[0])
-    R12 = R1 @ rot_axis(axes[1], angles[1])
-    P = np.empty((3, 3))
-    P[:, 0] = np.eye(3)[axes[0]]
-    P[:, 1] = R1[:, axes[1]]
-    P[:, 2] = R12[:, axes[2]]
-    return P
+    return euler_and_Pi(axes, angles)[1]
 
 
 def Qi_matrix(axes, angles) -> np.ndarray:
     """Paper eq 9: ``Qi = T321 @ Pi``, ``w_q = Qi @ THdot`` (3, 3)."""
-    return T321(axes, angles) @ Pi_matrix(axes, angles)
+    E, P = euler_and_Pi(axes, angles)
+    return E.T @ P
 
 
 def Pi_dot_thdot(axes, angles, rates) -> np.ndarray:
@@ -85,21 +93,30 @@ def Pi_dot_thdot(axes, angles, rates) -> np.ndarray:
     return rates[0] * rates[1] * np.cross(g1, g2) + rates[2] * np.cross(rates[0] * g1 + rates[1] * g2, g3)
 
 
-def singularity_measure(axes, angles, free) -> float:
-    """Smallest singular value of the free columns of Pi (1 = orthogonal axes, 0 = gimbal lock)."""
-    P = Pi_matrix(axes, angles)[:, np.asarray(free, dtype=bool)]
-    if P.shape[1] == 0:
+def singularity_measure(axes, angles, free, Pi=None) -> float:
+    """Smallest singular value of the free columns of Pi (1 = orthogonal axes, 0 = gimbal lock).
+    ``Pi``: the hinge's Pi at ``angles`` if the caller has it.
+
+    The columns are unit vectors, so one column has singular value 1 and two columns
+    ``sqrt(1 - |g_i . g_j|)`` (the eigenvalues of their Gram matrix are ``1 +- g_i . g_j``)."""
+    free = np.asarray(free, dtype=bool)
+    k = int(free.sum())
+    if k <= 1:
         return 1.0
+    P = (Pi_matrix(axes, angles) if Pi is None else Pi)[:, free]
+    if k == 2:
+        return float(np.sqrt(max(1.0 - abs(float(P[:, 0] @ P[:, 1])), 0.0)))
     return float(np.linalg.svd(P, compute_uv=False)[-1])
 
 
-def check_regular(name: str, sequence: str, angles, free, tol: float = 1e-3) -> None:
+def check_regular(name: str, sequence: str, angles, free, tol: float = 1e-3, Pi=None) -> None:
     """Refuse a configuration in which the free gimbal axes of hinge ``name`` are degenerate.
 
-    Raises ValueError naming the hinge, the sequence and a remedy.
+    Raises ValueError naming the hinge, the sequence and a remedy. ``Pi``: as in
+    :func:`singularity_measure`.
     """
     axes = sequence_axes(sequence)
-    s = singularity_measure(axes, angles, free)
+    s = singularity_measure(axes, angles, free, Pi)
     if s < tol:
         kind = "proper Euler" if axes[0] == axes[2] else "Tait-Bryan"
         bad = "0 or 180 deg" if axes[0] == axes[2] else "+-90 deg"

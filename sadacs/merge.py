@@ -25,11 +25,12 @@ bookkeeping plus scatter-adds of blocks, never a product with a dense selector.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from .components import transport
-from .gimbal import Qi_matrix, check_regular, euler_matrix
+from .gimbal import Qi_matrix, check_regular, euler_and_Pi, euler_matrix
 from .system import System
 
 
@@ -57,6 +58,12 @@ class Merged:
     @property
     def nx(self) -> int:
         return self.M.shape[0]
+
+    @cached_property
+    def L_stack(self) -> np.ndarray:
+        """(sum_b n_b, nx): the body maps stacked densely, ``L_stack @ x`` = every body's z_b in
+        body order (for the state carried across a mode update)."""
+        return np.vstack([Lb.toarray() for Lb in self.L])
 
 
 def _block6(C: np.ndarray) -> np.ndarray:
@@ -142,7 +149,11 @@ class BodyMap:
         return _Transposed(self)
 
     def toarray(self) -> np.ndarray:
-        return self @ np.eye(self.nx)
+        A = np.zeros((self.n, self.nx))
+        A[self.indep, self.start + np.arange(len(self.indep))] = 1.0
+        if len(self.dep):
+            np.add.at(A, (self.dep[:, None], self.J[None, :]), self.V)
+        return A
 
     def congruence(self, A: np.ndarray, out: np.ndarray) -> None:
         """``out += L^T A L`` for a symmetric (n, n) body matrix A (scatter-add of blocks)."""
@@ -166,21 +177,29 @@ class _Transposed:
         return self.m.rmatvec(f)
 
 
-def _port_motion(pmap: BodyMap, imap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(J, W): the p body's port-interface motion ``imap @ z_p = W @ x[J]``."""
+def _port_plan(pmap: BodyMap, imap: np.ndarray) -> tuple:
+    """The angle-independent part of :func:`_port_motion` for the p body's port map ``imap``:
+    ``(J, W, None, None)`` if the port uses independent coordinates only (a flexible p body;
+    W constant), else ``(J, None, imap_dep, imap_ind)`` with ``W = [imap_dep @ V_p, imap_ind]``."""
     rows = np.flatnonzero(np.any(imap != 0, axis=0))        # body coordinates the port uses
     pos = np.full(pmap.n, -1)
     pos[pmap.indep] = np.arange(len(pmap.indep))
     if np.all(pos[rows] >= 0):                              # flexible p: the port block is independent
-        return pmap.start + pos[rows], imap[:, rows]
+        return pmap.start + pos[rows], imap[:, rows], None, None
     # rigid p (or a port on dependent coordinates): through the parent's dependence
-    Jd = pmap.J
-    W = imap[:, pmap.dep] @ pmap.V
     ind = rows[pos[rows] >= 0]
-    if len(ind):
-        Jd = np.concatenate([Jd, pmap.start + pos[ind]])
-        W = np.hstack([W, imap[:, ind]])
-    return Jd, W
+    return (np.concatenate([pmap.J, pmap.start + pos[ind]]), None, imap[:, pmap.dep].copy(),
+            imap[:, ind].copy())
+
+
+def _port_motion(plan: tuple, pmap: BodyMap) -> tuple[np.ndarray, np.ndarray]:
+    """(J, W): the p body's port-interface motion ``imap @ z_p = W @ x[J]`` (``plan`` from
+    :func:`_port_plan`)."""
+    J, W, imap_dep, imap_ind = plan
+    if W is not None:
+        return J, W
+    W = imap_dep @ pmap.V
+    return J, (np.hstack([W, imap_ind]) if imap_ind.shape[1] else W)
 
 
 class _Static:
@@ -188,7 +207,8 @@ class _Static:
     the layout, and each body's matrices split by the layout. The independent-independent blocks
     of every body's M and K scatter into constant parts ``M0``, ``K0`` (with the springs in
     ``K0s``); a mode update adds only the coupling blocks through the dependent coordinates."""
-    __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord")
+    __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord",
+                 "free", "theta_J", "T_rigid_in", "port_plan")
 
     def __init__(self, system: System):
         self.offsets, self.theta_index, self.nx = layout(system)
@@ -216,6 +236,13 @@ class _Static:
         self.T_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard]) for hd in system.hinges]
         self.T_coord = [body_coordinates_of_rigid_motion(c, np.eye(6))[self.offsets[b][1]]
                         for b, c in enumerate(system.comps)]
+        # per hinge: its free axes, their flexible angles' positions in x, and (rigid q body)
+        # the transport of the inboard interface motion to the component origin
+        self.free = [np.flatnonzero(hd.free) for hd in system.hinges]
+        self.theta_J = [self.theta_index[hd.free_index[f]] for hd, f in zip(system.hinges, self.free)]
+        self.T_rigid_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard])
+                           if system.comps[hd.q_body].rigid else None for hd in system.hinges]
+        self.port_plan = [None] * len(system.hinges)       # per hinge, at the first merge (_port_plan)
 
 
 def _static(system: System) -> _Static:
@@ -257,22 +284,25 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             L[b] = BodyMap(comp.n, nx, indep, start, none, none, np.zeros((0, 0)))
             continue
         hd = system.hinges[h]
+        E, Pi = euler_and_Pi(hd.axes, angles[h])            # R_pq (eq 4 transposed) and Pi (eq 5)
         if check:
-            check_regular(hd.name, hd.sequence, angles[h], hd.free)
-        C = hinge_rotation(system, h, angles[h])
+            check_regular(hd.name, hd.sequence, angles[h], hd.free, Pi=Pi)
+        C = (hd.p_triad @ E @ hd.q_triad.T).T                  # hinge_rotation: R_{q <- p}
         C_qp[h] = C
-        J, W = _port_motion(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
+        if st.port_plan[h] is None:
+            st.port_plan[h] = _port_plan(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
+        J, W = _port_motion(st.port_plan[h], L[hd.p_body])
         V = _block6(C) @ W                                    # p port motion in the q frame
-        free = np.flatnonzero(hd.free)
+        free = st.free[h]
         if len(free):
-            Qi[h] = Qi_matrix(hd.axes, angles[h])
+            Qi[h] = E.T @ Pi                                  # eq 9
             G = np.zeros((6, len(free)))
             G[3:] = hd.q_triad @ Qi[h][:, free]
-            J = np.concatenate([J, theta_index[hd.free_index[free]]])
+            J = np.concatenate([J, st.theta_J[h]])
             V = np.hstack([V, G])
         if comp.rigid:
             # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
-            V = transport(-comp.interface_points[hd.inboard]) @ V
+            V = st.T_rigid_in[h] @ V
         L[b] = BodyMap(comp.n, nx, indep, start, dep, J, V)
 
     M = st.M0.copy()

@@ -36,7 +36,8 @@ class SystemModes:
     """omega : (n_modes,) rad/s flexible frequencies computed (all, or those up to the cutoff
     plus a margin when ``subset``). shapes : (nx, n_modes) mass-normalised. n_rigid : number of
     rigid motions removed. retained : count of modes at or below the cutoff.
-    Z : (nx, nx - n_rigid) basis of the M-orthogonal complement of the removed rigid motions;
+    Z : (nx, nx - n_rigid) M-orthonormal basis (Z^T M Z = I) of the M-orthogonal complement of
+        the removed rigid motions;
     Kz_chol : Cholesky factor of ``Z^T K Z`` (for the residual flexibility)."""
     omega: np.ndarray
     shapes: np.ndarray
@@ -70,8 +71,8 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     """Eigensolution of the merged model on the M-orthogonal complement of its rigid motions.
 
     The rigid motions are known exactly (``merged.rigid_basis``), so they are removed before the
-    eigensolution rather than recognised afterwards by a threshold: with ``Z`` a basis of the
-    null space of ``(M R)^T``, solve ``Z^T K Z v = omega^2 Z^T M Z v`` and ``S = Z v``.
+    eigensolution rather than recognised afterwards by a threshold: with ``Z`` an M-orthonormal
+    basis of the null space of ``(M R)^T``, solve ``Z^T K Z v = omega^2 v`` and ``S = Z v``.
     ``remove="unsprung"``: the 6 free-floating motions and the free axes without a spring (the
     physical system modes when K has springs); ``"all"``: every free axis (the FB of the time
     loop, whose rigid solver integrates all gimbal angles). A zero eigenvalue left in the
@@ -88,40 +89,37 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     MR = M @ (merged.rigid_basis[:, cols] / dsc[:, None])
     Q, _ = np.linalg.qr(MR, mode="complete")
     Z = Q[:, n_r:]
-    Kz = Z.T @ K @ Z
-    Mz = Z.T @ M @ Z
-    Kz = 0.5 * (Kz + Kz.T)
-    Mz = 0.5 * (Mz + Mz.T)
-    n = Kz.shape[0]
+    n = Z.shape[1]
     if n == 0:
         return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z * dsc[:, None],
                            (np.zeros((0, 0)), False), True)
-    # standard form through the Cholesky factor of Mz (what LAPACK's generalised drivers do
-    # internally). Below FULL_EIG_MAX the complete divide-and-conquer solution is faster than
-    # the subset drivers (54-dimensional complement of paper-tree-slew: 0.8 ms against 1.6 ms
-    # for the first third by RRR, 1.2 ms by generalised bisection), and the subset is sliced
-    Lm = np.linalg.cholesky(Mz)
-    A = sla.solve_triangular(Lm, sla.solve_triangular(Lm, Kz, lower=True).T, lower=True)
-    A = 0.5 * (A + A.T)
+    # an M-orthonormal basis of the complement, Z <- Z Lm^-T with Lm Lm^T = Z^T M Z: the
+    # eigenproblem is then in standard form, Z^T K Z v = omega^2 v, S = Z v (what LAPACK's
+    # generalised drivers do by Cholesky inside, with one triangular solve instead of three)
+    Mz = Z.T @ M @ Z
+    Lm = np.linalg.cholesky(0.5 * (Mz + Mz.T))
+    Z = sla.solve_triangular(Lm, Z.T, lower=True, check_finite=False).T
+    Kz = Z.T @ K @ Z
+    Kz = 0.5 * (Kz + Kz.T)
+    # Below FULL_EIG_MAX the complete divide-and-conquer solution is faster than the subset
+    # drivers (54-dimensional complement of paper-tree-slew: 0.8 ms against 1.6 ms for the first
+    # third by RRR, 1.2 ms by generalised bisection), and the subset is sliced
     want_value = subset and count is None and cutoff_hz is not None
     want_index = subset and count is not None
     hi = (2 * np.pi * cutoff_hz * 1.5) ** 2 + 1.0 if want_value else np.inf
     if n <= FULL_EIG_MAX or not (want_value or want_index):
-        lam, W = np.linalg.eigh(A)
+        lam, V = np.linalg.eigh(Kz)
         if want_value:
             keep = int(np.searchsorted(lam, hi, side="right"))
-            lam, W = lam[:keep], W[:, :keep]
+            lam, V = lam[:keep], V[:, :keep]
         elif want_index:
-            lam, W = lam[:min(n - 1, count) + 1], W[:, :min(n - 1, count) + 1]
+            lam, V = lam[:min(n - 1, count) + 1], V[:, :min(n - 1, count) + 1]
     elif want_value:
-        lam, W = sla.eigh(A, subset_by_value=(-np.inf, hi), driver="evr")
+        lam, V = sla.eigh(Kz, subset_by_value=(-np.inf, hi), driver="evr")
     else:
-        lam, W = sla.eigh(A, subset_by_index=(0, min(n - 1, count)), driver="evr")
+        lam, V = sla.eigh(Kz, subset_by_index=(0, min(n - 1, count)), driver="evr")
     complete = not (want_value or want_index)
-    V = sla.solve_triangular(Lm, W, lower=True, trans="T")
-    d = np.diag(Mz)
-    lam_max = max(float(lam[-1]) if complete and len(lam) else 0.0,
-                  float(np.max(np.diag(Kz) / d)) if np.all(d > 0) else 0.0)
+    lam_max = max(float(lam[-1]) if complete and len(lam) else 0.0, float(np.max(np.diag(Kz))))
     tau = 1e5 * np.finfo(float).eps * max(lam_max, 1e-300)
     if len(lam) and lam[0] <= tau:
         raise ModeError(
@@ -135,7 +133,7 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
         raise ModeError("the merged stiffness is not positive definite on the complement of the "
                         "rigid motions (a mechanism)") from None
     S = Z @ V
-    S = S / np.sqrt(np.einsum("ij,ij->j", S, M @ S))
+    S = S / np.sqrt(np.einsum("ij,ij->j", S, M @ S))          # (1 to rounding: Z^T M Z = I)
     S = S * dsc[:, None]                       # back to the merged coordinates
     Z = Z * dsc[:, None]                       # Z^T K Z and Z^T M R are unchanged by the scaling
     omega = np.sqrt(np.maximum(lam, 0.0))

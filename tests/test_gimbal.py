@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sadacs.gimbal import (SEQUENCES, Pi_dot_thdot, Pi_matrix, Qi_matrix, T321, check_regular,
-                           euler_matrix, sequence_axes)
+                           euler_and_Pi, euler_matrix, rot_axis, sequence_axes, singularity_measure)
 
 
 def vee(W):
@@ -48,6 +48,36 @@ def test_gimbal_lock_detected_at_the_singular_middle_angle(seq):
     check_regular("h1", seq, [0.1, bad + 0.3, 0.2], [True, True, True])
     d = abs(np.linalg.det(Pi_matrix(ax, [0.1, bad + 0.3, 0.2])))
     assert d == pytest.approx(abs(np.sin(0.3)) if ax[0] == ax[2] else abs(np.sin(0.3)), rel=1e-12)
+
+
+@pytest.mark.parametrize("seq", SEQUENCES)
+def test_singularity_measure_is_the_smallest_singular_value(seq):
+    """The closed forms (one free axis: 1; two: sqrt(1 - |g_i . g_j|)) equal the SVD of the free
+    columns of Pi, also within 1e-6 rad of the lock; euler_and_Pi equals the separate functions;
+    rot_axis is the exponential of the axis' cross-product matrix."""
+    ax = sequence_axes(seq)
+    rng = np.random.default_rng(100 + int(seq))
+    bad = 0.0 if ax[0] == ax[2] else np.pi / 2
+    free_sets = [f for f in np.ndindex(2, 2, 2) if sum(f)]
+    for k in range(60):
+        th = rng.uniform(-np.pi, np.pi, 3)
+        if k % 3 == 0:
+            th[1] = bad + rng.choice([-1, 1]) * 10.0 ** rng.uniform(-6, -1)
+        E, P = euler_and_Pi(ax, th)
+        np.testing.assert_array_equal(P, Pi_matrix(ax, th))
+        np.testing.assert_allclose(E, euler_matrix(ax, th), rtol=0, atol=1e-15)
+        for f in free_sets:
+            free = np.array(f, dtype=bool)
+            svd = np.linalg.svd(P[:, free], compute_uv=False)[-1]
+            # sigma_min^2 (two unit columns: 1 - |cos|) agrees to a few roundings absolute
+            assert abs(singularity_measure(ax, th, free) ** 2 - svd ** 2) <= 1e-15, (f, th)
+            assert singularity_measure(ax, th, free, Pi=P) == singularity_measure(ax, th, free)
+    for a in range(3):
+        t = rng.uniform(-3, 3)
+        W = np.zeros((3, 3))
+        W[(a + 2) % 3, (a + 1) % 3], W[(a + 1) % 3, (a + 2) % 3] = t, -t
+        from scipy.linalg import expm
+        np.testing.assert_allclose(rot_axis(a, t), expm(W), atol=1e-14)
 
 
 def test_compiled_rotation_kernels_match_numpy():

@@ -18,8 +18,10 @@ with the new mass matrix, ``eta' = S'^T sum_b L_b'^T M_b z_b``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import scipy.linalg as sla
 
@@ -43,35 +45,77 @@ class Discretization:
     g1v: np.ndarray
 
 
-def _discretize_expm(omega, zeta, h):
-    r = len(omega)
-    A = np.zeros((r, 4, 4))
-    A[:, 0, 1] = 1.0
-    A[:, 1, 0] = -omega ** 2
-    A[:, 1, 1] = -2.0 * zeta * omega
-    A[:, 1, 2] = 1.0
-    A[:, 2, 3] = 1.0          # state [x, v, f, f'] with f' constant over the step
-    E = sla.expm(A * h) if r else np.zeros((0, 4, 4))
-    # f(s) = f0 + (f1 - f0) s / h  ->  f(0) = f0, f' = (f1 - f0)/h
-    g1x = E[:, 0, 3] / h
-    g1v = E[:, 1, 3] / h
-    return (E[:, 0, 0], E[:, 0, 1], E[:, 1, 0], E[:, 1, 1], E[:, 0, 2] - g1x, g1x, E[:, 1, 2] - g1v, g1v)
+_JIT = dict(cache=True, error_model="numpy")
 
 
-def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
-    """Exact FOH discretisation of ``x'' + 2 zeta omega x' + omega^2 x = f(t)``, f linear on [0, h].
+@nb.njit(**_JIT)
+def _expm4_into(w, z, h, E):
+    """E = exp(A h), A the augmented oscillator [x, v, f, f'] (``x' = v``, ``v' = -w^2 x - 2 z w v
+    + f``, ``f' = f'``, ``f'' = 0``), by scaling and squaring of a Taylor series: the scaled
+    matrix has norm <= 1/2 and 18 terms leave a remainder below 1e-19 (exact for any zeta)."""
+    A = np.zeros((4, 4))
+    A[0, 1] = h
+    A[1, 0] = -w * w * h
+    A[1, 1] = -2.0 * z * w * h
+    A[1, 2] = h
+    A[2, 3] = h
+    nrm = max(abs(A[1, 0]) + abs(A[1, 1]) + abs(A[1, 2]), h)
+    sq = 0
+    while nrm > 0.5:
+        nrm *= 0.5
+        sq += 1
+    sc = 0.5 ** sq
+    for i in range(4):
+        for j in range(4):
+            A[i, j] *= sc
+    T = np.eye(4)
+    for i in range(4):
+        for j in range(4):
+            E[i, j] = T[i, j]
+    P = np.empty((4, 4))
+    for k in range(1, 19):
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for m in range(4):
+                    acc += T[i, m] * A[m, j]
+                P[i, j] = acc / k
+        for i in range(4):
+            for j in range(4):
+                T[i, j] = P[i, j]
+                E[i, j] += P[i, j]
+    for _ in range(sq):
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for m in range(4):
+                    acc += E[i, m] * E[m, j]
+                P[i, j] = acc
+        for i in range(4):
+            for j in range(4):
+                E[i, j] = P[i, j]
 
-    Closed form for each underdamped mode (``wd = omega sqrt(1 - zeta^2)``): the homogeneous
-    transition, the response to a unit step and to a unit ramp ``s / h`` (particular solution
-    ``(s - 2 zeta / omega) / (h omega^2)``); modes with ``omega h < 0.05`` (where the closed form
-    cancels digits) use the matrix exponential of the augmented 4x4 system instead."""
-    omega = np.asarray(omega, float)
-    zeta = np.asarray(zeta, float)
-    w, z = omega, zeta
-    wd = w * np.sqrt(1.0 - z * z)
-    e = np.exp(-z * w * h)
-    c, sn = np.cos(wd * h), np.sin(wd * h)
-    with np.errstate(divide="ignore", invalid="ignore"):
+
+@nb.njit(**_JIT)
+def _discretize_into(omega, zeta, h, out):
+    """out (8, r) = [a11, a12, a21, a22, g0x, g1x, g0v, g1v] of :func:`discretize`."""
+    E = np.empty((4, 4))
+    for i in range(omega.shape[0]):
+        w = omega[i]
+        z = zeta[i]
+        if w * h < 0.05 or z >= 1.0 - 1e-6:
+            # near-rigid modes (the closed form cancels digits) and critically or over-damped
+            # ones (no oscillation: the closed form's wd is 0 or imaginary)
+            _expm4_into(w, z, h, E)
+            g1x = E[0, 3] / h           # f(s) = f0 + (f1 - f0) s / h: f(0) = f0, f' = (f1 - f0) / h
+            g1v = E[1, 3] / h
+            out[0, i], out[1, i], out[2, i], out[3, i] = E[0, 0], E[0, 1], E[1, 0], E[1, 1]
+            out[4, i], out[5, i], out[6, i], out[7, i] = E[0, 2] - g1x, g1x, E[1, 2] - g1v, g1v
+            continue
+        wd = w * math.sqrt(1.0 - z * z)
+        e = math.exp(-z * w * h)
+        c = math.cos(wd * h)
+        sn = math.sin(wd * h)
         a12 = e * sn / wd
         a11 = e * c + z * w * a12
         a22 = e * c - z * w * a12
@@ -82,13 +126,26 @@ def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
         br = -2.0 * z * ar / w
         xr = ar * h + br - a11 * br - a12 * ar
         vr = ar - a21 * br - a22 * ar
-    out = [a11, a12, a21, a22, xs - xr, xr, vs - vr, vr]
-    small = w * h < 0.05
-    if np.any(small):
-        ex = _discretize_expm(w[small], z[small], h)
-        for arr, val in zip(out, ex):
-            arr[small] = val
-    return Discretization(h, *[np.ascontiguousarray(a) for a in out])
+        out[0, i], out[1, i], out[2, i], out[3, i] = a11, a12, a21, a22
+        out[4, i], out[5, i], out[6, i], out[7, i] = xs - xr, xr, vs - vr, vr
+
+
+def discretize(omega: np.ndarray, zeta: np.ndarray, h: float) -> Discretization:
+    """Exact FOH discretisation of ``x'' + 2 zeta omega x' + omega^2 x = f(t)``, f linear on [0, h].
+
+    Closed form for each underdamped mode (``wd = omega sqrt(1 - zeta^2)``): the homogeneous
+    transition, the response to a unit step and to a unit ramp ``s / h`` (particular solution
+    ``(s - 2 zeta / omega) / (h omega^2)``); modes with ``omega h < 0.05`` (where the closed form
+    cancels digits) and critically or over-damped modes (``zeta >= 1``, reachable through the
+    gimbal dampers' share of the modal damping) use the matrix exponential of the augmented
+    4x4 system instead (compiled: a mode update pays microseconds for it)."""
+    omega = np.ascontiguousarray(omega, dtype=float)
+    zeta = np.ascontiguousarray(np.broadcast_to(np.asarray(zeta, float), omega.shape))
+    if np.any(omega <= 0) or np.any(zeta < 0) or not (h > 0):
+        raise ValueError("discretize: frequencies must be > 0, damping ratios >= 0 and the step > 0")
+    out = np.empty((8, omega.shape[0]))
+    _discretize_into(omega, zeta, float(h), out)
+    return Discretization(float(h), *out)
 
 
 @dataclass

@@ -34,6 +34,7 @@ What is refused, beyond names, ranges and references:
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import tomllib
@@ -721,8 +722,30 @@ def _set(raw: dict, parts: list[str], value) -> None:
         raise ScenarioError(f"--set {key}: {e.args[0]}") from None
 
 
+_TOML_CACHE: dict = {}
+
+
 def _read_toml(path: Path) -> dict:
-    """The file's TOML document, or a ScenarioError naming the file and what is wrong with it."""
+    """The file's TOML document (a fresh copy: callers apply overrides to it in place), or a
+    ScenarioError naming the file and what is wrong with it. Parsed documents are kept by path,
+    modification time and size (a sweep reads the same file for every point: parsing costs ~8x
+    the copy)."""
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    except (OSError, ValueError):
+        key = None
+    hit = _TOML_CACHE.get(key) if key is not None else None
+    if hit is None:
+        hit = _parse_toml_file(path)
+        if key is not None:
+            if len(_TOML_CACHE) >= 32:
+                _TOML_CACHE.pop(next(iter(_TOML_CACHE)))
+            _TOML_CACHE[key] = hit
+    return copy.deepcopy(hit)
+
+
+def _parse_toml_file(path: Path) -> dict:
     try:
         is_dir = path.is_dir()
     except (OSError, ValueError):

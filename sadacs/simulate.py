@@ -182,6 +182,13 @@ ENVELOPE_FLEX_ROTATION = 0.1
 # the simulator
 # ---------------------------------------------------------------------------------------------
 
+class _StepBreakpoints(dict):
+    """step index -> the breakpoints inside that step; a step without any reads as ``[]``."""
+
+    def __missing__(self, k):
+        return []
+
+
 class Simulator:
     """Setup (everything a configuration determines) and the time loop of one scenario."""
 
@@ -304,16 +311,17 @@ class Simulator:
             out[..., kb, :3] += F
             out[..., kb, 3:] += U[..., c0 + 3:c0 + 6] + np.cross(p, F)
 
-    def segment_ends(self, times) -> list[list[float]]:
+    def segment_ends(self, times) -> "_StepBreakpoints":
         """Per step k of the sample grid ``times``, the load-profile breakpoints strictly inside
-        it (the loop splits those steps there, so discontinuous profiles cost no order)."""
+        it (the loop splits those steps there, so discontinuous profiles cost no order): a
+        mapping k -> list, ``[]`` for the (many) steps without one."""
         h = self.opts.step
         N = len(times) - 1
-        ends = [[] for _ in range(N)]
+        ends = _StepBreakpoints()
         for b in self.breakpoints:
             k = int(np.floor(b / h))
             if 0 <= k < N and times[k] + 1e-9 * h < b < times[k + 1] - 1e-9 * h:
-                ends[k].append(float(b))
+                ends.setdefault(k, []).append(float(b))
         return ends
 
     def tabulate(self, k0, k1, times, nsub):
@@ -346,7 +354,7 @@ class Simulator:
         times = h * np.arange(N + 1)
         nsub = self.opts.rigid_substeps
         seg_ends = self.segment_ends(times)
-        split_steps = [k for k in range(N) if seg_ends[k]]
+        split_steps = sorted(seg_ends)
         q, v = self.q0.copy(), self.v0.copy()
         fb = self.fb
         r = fb.r if fb is not None else 0

@@ -90,14 +90,34 @@ class InputLayout:
         """B (nx, n_in): generalised merged-model forces of unit inputs."""
         B = np.zeros((merged.nx, self.n_in))
         B[merged.theta_index, np.arange(self.n_free)] = 1.0
+        for c0, b, A in _cached(self, system, self._body_maps):
+            B[:, c0:c0 + A.shape[0]] = merged.L[b].T @ A.T
+        return B
+
+    def _body_maps(self, system) -> list:
+        """(first column, body, (6, n_b) body-coordinate map) of the root motion and each wrench:
+        what input_map does not owe to the configuration."""
         root = system.order[0]
-        B[:, self.i_root:self.i_root + 6] = merged.L[root].T @ origin_map(system, root).T
+        out = [(self.i_root, root, origin_map(system, root))]
         for j, (bname, sname) in enumerate(self.wrench_pairs):
             b = system.body_index(bname)
             c = system.comps[b]
-            S = c.sensor_maps[c.sensor_index(sname)]
-            B[:, self.wrench(j):self.wrench(j) + 6] = merged.L[b].T @ S.T
-        return B
+            out.append((self.wrench(j), b, c.sensor_maps[c.sensor_index(sname)]))
+        return out
+
+
+_MAPS: dict = {}
+
+
+def _cached(layout, system, build) -> list:
+    """``build(system)``, kept per (layout, system) pair (both immutable; identities checked)."""
+    key = (id(layout), id(system))
+    hit = _MAPS.get(key)
+    if hit is None or hit[0] is not layout or hit[1] is not system:
+        if len(_MAPS) > 64:
+            _MAPS.clear()
+        hit = _MAPS[key] = (layout, system, build(system))
+    return hit[2]
 
 
 def origin_map(system, b) -> np.ndarray:
@@ -135,10 +155,19 @@ class OutputLayout:
         """C (n_out, nx)."""
         C = np.zeros((self.n_out, merged.nx))
         C[np.arange(self.n_free), merged.theta_index] = 1.0
+        for r0, b, A in _cached(self, system, self._body_maps):
+            C[r0:r0 + A.shape[0]] = (merged.L[b].T @ A.T).T
+        return C
+
+    def _body_maps(self, system) -> list:
+        """(first row, body, (k, n_b) body-coordinate map) of every output block: a sensor's
+        motion (6), a sensor's elastic displacement relative to its body frame (3), the root
+        frame's motion (6); what output_map does not owe to the configuration."""
+        out = []
         for (bname, sname), r0 in self.sensor_rows.items():
             b = system.body_index(bname)
             c = system.comps[b]
-            C[r0:r0 + 6] = (merged.L[b].T @ c.sensor_maps[c.sensor_index(sname)].T).T
+            out.append((r0, b, c.sensor_maps[c.sensor_index(sname)]))
         for (bname, sname), r0 in self.disp_rows.items():
             b = system.body_index(bname)
             c = system.comps[b]
@@ -147,11 +176,11 @@ class OutputLayout:
             k = c.sensor_index(sname)
             i = system.reference_interface[b]
             rel = c.sensor_maps[k] - transport(c.sensor_points[k] - c.interface_points[i]) @ c.interface_maps[i]
-            C[r0:r0 + 3] = (merged.L[b].T @ rel[:3].T).T
+            out.append((r0, b, rel[:3]))
         if self.root_rows is not None:
             root = system.order[0]
-            C[self.root_rows:self.root_rows + 6] = (merged.L[root].T @ origin_map(system, root).T).T
-        return C
+            out.append((self.root_rows, root, origin_map(system, root)))
+        return out
 
 
 def input_layout(system, sc) -> InputLayout:

@@ -32,6 +32,7 @@ requested channels are recovered.
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -275,9 +276,7 @@ class Simulator:
                 self.counters["mode_cache_hits"] += 1
                 self.mode_cache[key] = hit
                 return hit
-        # merged models are small dense problems: one BLAS thread is faster than several
-        # (and much faster on a loaded machine)
-        with _blas_controller().limit(limits=1, user_api="blas"):
+        with _one_blas_thread():
             merged = merge(self.system, angles, springs=True)
             self.counters["merges"] += 1
             cut = self.opts.cutoff_hz
@@ -346,6 +345,10 @@ class Simulator:
         readable statement of the same arithmetic (tests hold the two equal to rounding)."""
         if loop not in ("compiled", "python"):
             raise ValueError(f"loop must be 'compiled' or 'python', not {loop!r}")
+        with _one_blas_thread():
+            return self._run(progress, loop)
+
+    def _run(self, progress, loop) -> SimulationResult:
         t_start = time.perf_counter()
         self.counters = dict(self._setup_counters)
         sc, s = self.sc, self.system
@@ -928,6 +931,27 @@ def _blas_controller():
         from threadpoolctl import ThreadpoolController
         _BLAS = ThreadpoolController()
     return _BLAS
+
+
+_ONE_BLAS_DEPTH = 0
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """BLAS on one thread inside (re-entrant: an inner use costs nothing). The merged models are
+    small dense problems, for which one thread is faster than several (a 54-dimensional eigh:
+    0.7 ms on one thread, 1.3-2.3 ms on two here), and a sweep's worker processes would
+    otherwise oversubscribe the cores with BLAS threads (2 workers were no faster than 1)."""
+    global _ONE_BLAS_DEPTH
+    if _ONE_BLAS_DEPTH:
+        yield
+        return
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        _ONE_BLAS_DEPTH += 1
+        try:
+            yield
+        finally:
+            _ONE_BLAS_DEPTH -= 1
 
 
 def _progress(n, progress):

@@ -114,19 +114,26 @@ def main(argv=None):
              s2 * scale <= 300, "`sadacs sweep --workers 2`"),
     ]
     for name, need in (("paper-tree-slew", 300.0), ("hub-plate", 30.0)):
-        f = ROOT / "reports" / "work-precision" / name / "summary.json"
-        if not f.is_file():
+        # the target is at full size (`sadacs bench FILE --out reports/work-precision/NAME-full`);
+        # the ci-size fronts (`--variant ci`) are reported beside it
+        found = False
+        for d in (f"{name}-full", name):
+            f = ROOT / "reports" / "work-precision" / d / "summary.json"
+            if not f.is_file():
+                continue
+            found = True
+            w = json.loads(f.read_text())
+            size = w.get("variant") or "full"
+            sp = [x["speedup"] for x in w["speedups"]]
+            val = (f"{min(sp):.0f}x - {max(sp):.0f}x at {len(sp)} levels" if sp else "no shared error level")
+            lines.append(line(f"matched-accuracy speedup >= {need:.0f}x on {name} (target: full size) at every level "
+                              f"both fronts reach", val + f" ({size} size)",
+                              size == "full" and bool(sp) and min(sp) >= need, f"reports/work-precision/{d}"))
+            lines.append(line(f"sadacs front below Exudyn's on {name} ({size} size)", str(w["fast_front_below"]),
+                              bool(w["fast_front_below"]), f"reports/work-precision/{d}"))
+        if not found:
             lines.append(f"| matched-accuracy speedup >= {need:.0f}x on {name} | not measured | **not met** | "
                          f"`sadacs bench` not run |")
-            continue
-        w = json.loads(f.read_text())
-        sp = [x["speedup"] for x in w["speedups"]]
-        val = (f"{min(sp):.0f}x - {max(sp):.0f}x at {len(sp)} levels" if sp else "no shared error level")
-        lines.append(line(f"matched-accuracy speedup >= {need:.0f}x on {name} (target: full size) at every level both "
-                          f"fronts reach", val + f" ({w.get('variant') or 'full'} size)", bool(sp) and min(sp) >= need,
-                          f"reports/work-precision/{name}"))
-        lines.append(line(f"sadacs front below Exudyn's on {name}", str(w["fast_front_below"]),
-                          bool(w["fast_front_below"]), f"reports/work-precision/{name}"))
     sl = ROOT / "reports" / "scale_laws.md"
     if sl.is_file():
         for ln in sl.read_text().splitlines():

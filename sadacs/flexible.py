@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 import scipy.linalg as sla
 
+from .memo import by_identity
 from .merge import Merged
 from .modes import SystemModes, residual_flexibility
 
@@ -221,17 +222,9 @@ _BLOCKS: dict = {}
 
 
 def _block_diagonal(comps, which: str) -> np.ndarray:
-    """The bodies' reduced M or K (``which``) as one block-diagonal matrix, cached per tuple of
+    """The bodies' reduced M or K (``which``) as one block-diagonal matrix, kept per tuple of
     components (a system's; its components are immutable)."""
-    key = (id(comps), which)
-    hit = _BLOCKS.get(key)
-    if hit is not None and hit[0] is comps:
-        return hit[1]
-    A = sla.block_diag(*[getattr(c, which) for c in comps])
-    if len(_BLOCKS) > 64:
-        _BLOCKS.clear()
-    _BLOCKS[key] = (comps, A)
-    return A
+    return by_identity(_BLOCKS, (comps,), lambda: sla.block_diag(*[getattr(c, which) for c in comps]), which)
 
 
 def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):

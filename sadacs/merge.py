@@ -73,10 +73,13 @@ def _block6(C: np.ndarray) -> np.ndarray:
     return B
 
 
-def hinge_rotation(system: System, h: int, angles: np.ndarray) -> np.ndarray:
-    """R_{q <- p} (3, 3) between the component frames of hinge h's bodies at ``angles`` (3,)."""
+def hinge_rotation(system: System, h: int, angles: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
+    """R_{q <- p} (3, 3) between the component frames of hinge h's bodies at ``angles`` (3,).
+    ``E``: the hinge's Euler matrix ``euler_matrix(axes, angles)`` if the caller has it."""
     hd = system.hinges[h]
-    R_pq = hd.p_triad @ euler_matrix(hd.axes, angles) @ hd.q_triad.T   # R_{p <- q}
+    if E is None:
+        E = euler_matrix(hd.axes, angles)
+    R_pq = hd.p_triad @ E @ hd.q_triad.T   # R_{p <- q}
     return R_pq.T
 
 
@@ -287,7 +290,7 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         E, Pi = euler_and_Pi(hd.axes, angles[h])            # R_pq (eq 4 transposed) and Pi (eq 5)
         if check:
             check_regular(hd.name, hd.sequence, angles[h], hd.free, Pi=Pi)
-        C = (hd.p_triad @ E @ hd.q_triad.T).T                  # hinge_rotation: R_{q <- p}
+        C = hinge_rotation(system, h, angles[h], E)           # R_{q <- p}
         C_qp[h] = C
         if st.port_plan[h] is None:
             st.port_plan[h] = _port_plan(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])

@@ -18,6 +18,7 @@ import numpy as np
 
 from .components import transport
 from .loads import command_breakpoints, command_value, profile_breakpoints, profile_value
+from .memo import by_identity
 
 #: load profiles constant between their breakpoints
 CONSTANT_PROFILES = ("step", "pulse", "bang_bang")
@@ -110,14 +111,8 @@ _MAPS: dict = {}
 
 
 def _cached(layout, system, build) -> list:
-    """``build(system)``, kept per (layout, system) pair (both immutable; identities checked)."""
-    key = (id(layout), id(system))
-    hit = _MAPS.get(key)
-    if hit is None or hit[0] is not layout or hit[1] is not system:
-        if len(_MAPS) > 64:
-            _MAPS.clear()
-        hit = _MAPS[key] = (layout, system, build(system))
-    return hit[2]
+    """``build(system)``, kept per (layout, system) pair (both immutable)."""
+    return by_identity(_MAPS, (layout, system), lambda: build(system))
 
 
 def origin_map(system, b) -> np.ndarray:

@@ -169,8 +169,8 @@ def _inertia_apply(W, i, m, x, y, out):
 
 
 @nb.njit(inline="always", **_JIT)
-def _bias_force(W, i, m, out):
-    """out = V_i x_f (I_i V_i) (velocity-product force of the rigid link)."""
+def _momentum_s(W, i, m):
+    """The rigid link's spatial momentum I_i V_i = [IN w + h x u ; m u - h x w] (6 scalars)."""
     w0 = W[i, _V]
     w1 = W[i, _V + 1]
     w2 = W[i, _V + 2]
@@ -186,12 +186,51 @@ def _bias_force(W, i, m, out):
     f0 = m * u0 - (hy * w2 - hz * w1)
     f1 = m * u1 - (hz * w0 - hx * w2)
     f2 = m * u2 - (hx * w1 - hy * w0)
+    return n0, n1, n2, f0, f1, f2
+
+
+@nb.njit(inline="always", **_JIT)
+def _bias_force(W, i, m, out):
+    """out = V_i x_f (I_i V_i) (velocity-product force of the rigid link)."""
+    w0 = W[i, _V]
+    w1 = W[i, _V + 1]
+    w2 = W[i, _V + 2]
+    u0 = W[i, _V + 3]
+    u1 = W[i, _V + 4]
+    u2 = W[i, _V + 5]
+    n0, n1, n2, f0, f1, f2 = _momentum_s(W, i, m)
     out[0] = w1 * n2 - w2 * n1 + u1 * f2 - u2 * f1
     out[1] = w2 * n0 - w0 * n2 + u2 * f0 - u0 * f2
     out[2] = w0 * n1 - w1 * n0 + u0 * f1 - u1 * f0
     out[3] = w1 * f2 - w2 * f1
     out[4] = w2 * f0 - w0 * f2
     out[5] = w0 * f1 - w1 * f0
+
+
+@nb.njit(inline="always", **_JIT)
+def _rigid_inertia_into(W, i, m):
+    """W[i, IA] = the link's rigid spatial inertia [[IN, skew(h)], [skew(h)^T, m 1]] (6x6, row
+    major, [ang, lin]) from its IN, h and mass m."""
+    for r in range(3):
+        for c in range(3):
+            W[i, _IA + 6 * r + c] = W[i, _IN + 3 * r + c]
+            W[i, _IA + 6 * (r + 3) + c + 3] = m if r == c else 0.0
+    hx = W[i, _H]
+    hy = W[i, _H + 1]
+    hz = W[i, _H + 2]
+    # upper right = skew(h), lower left = skew(h)^T
+    W[i, _IA + 3] = 0.0
+    W[i, _IA + 4] = -hz
+    W[i, _IA + 5] = hy
+    W[i, _IA + 9] = hz
+    W[i, _IA + 10] = 0.0
+    W[i, _IA + 11] = -hx
+    W[i, _IA + 15] = -hy
+    W[i, _IA + 16] = hx
+    W[i, _IA + 17] = 0.0
+    for r in range(3):
+        for c in range(3):
+            W[i, _IA + 6 * (r + 3) + c] = W[i, _IA + 6 * c + r + 3]
 
 
 @nb.njit(**_JIT)
@@ -250,26 +289,7 @@ def _aba_core(I, F, th, v, tau, fext, has_fext, W, out, kin_ready):
     for i in range(nl):
         m = F[i, _F_M]
         if m > 0.0:
-            for r in range(3):
-                for c in range(3):
-                    W[i, _IA + 6 * r + c] = W[i, _IN + 3 * r + c]
-                    W[i, _IA + 6 * (r + 3) + c + 3] = m if r == c else 0.0
-            hx = W[i, _H]
-            hy = W[i, _H + 1]
-            hz = W[i, _H + 2]
-            # upper right = skew(h), lower left = skew(h)^T
-            W[i, _IA + 3] = 0.0
-            W[i, _IA + 4] = -hz
-            W[i, _IA + 5] = hy
-            W[i, _IA + 9] = hz
-            W[i, _IA + 10] = 0.0
-            W[i, _IA + 11] = -hx
-            W[i, _IA + 15] = -hy
-            W[i, _IA + 16] = hx
-            W[i, _IA + 17] = 0.0
-            for r in range(3):
-                for c in range(3):
-                    W[i, _IA + 6 * (r + 3) + c] = W[i, _IA + 6 * c + r + 3]
+            _rigid_inertia_into(W, i, m)
             _bias_force(W, i, m, tmp)
             for k in range(6):
                 W[i, _PA + k] = tmp[k]
@@ -410,26 +430,7 @@ def _crba_core(I, F, th, W, M):
     nl = th.shape[0] + 1
     _kin(I, F, th, th, W, nl, False)
     for i in range(nl):
-        m = F[i, _F_M]
-        hx = W[i, _H]
-        hy = W[i, _H + 1]
-        hz = W[i, _H + 2]
-        for r in range(3):
-            for c in range(3):
-                W[i, _IA + 6 * r + c] = W[i, _IN + 3 * r + c]
-                W[i, _IA + 6 * (r + 3) + c + 3] = m if r == c else 0.0
-        W[i, _IA + 3] = 0.0
-        W[i, _IA + 4] = -hz
-        W[i, _IA + 5] = hy
-        W[i, _IA + 9] = hz
-        W[i, _IA + 10] = 0.0
-        W[i, _IA + 11] = -hx
-        W[i, _IA + 15] = -hy
-        W[i, _IA + 16] = hx
-        W[i, _IA + 17] = 0.0
-        for r in range(3):
-            for c in range(3):
-                W[i, _IA + 6 * (r + 3) + c] = W[i, _IA + 6 * c + r + 3]
+        _rigid_inertia_into(W, i, F[i, _F_M])
     for i in range(nl - 1, 0, -1):
         lam = I[i, 0]
         for k in range(36):
@@ -485,23 +486,9 @@ def _energy_momentum_from_kin(F, th, W, nl, out):
     for i in range(nl):
         m = F[i, _F_M]
         if m > 0.0:
-            # (I_i V_i) = [IN w + h x u ; m u - h x w]
-            w0 = W[i, _V]
-            w1 = W[i, _V + 1]
-            w2 = W[i, _V + 2]
-            u0 = W[i, _V + 3]
-            u1 = W[i, _V + 4]
-            u2 = W[i, _V + 5]
-            hx = W[i, _H]
-            hy = W[i, _H + 1]
-            hz = W[i, _H + 2]
-            n0 = W[i, _IN] * w0 + W[i, _IN + 1] * w1 + W[i, _IN + 2] * w2 + (hy * u2 - hz * u1)
-            n1 = W[i, _IN + 3] * w0 + W[i, _IN + 4] * w1 + W[i, _IN + 5] * w2 + (hz * u0 - hx * u2)
-            n2 = W[i, _IN + 6] * w0 + W[i, _IN + 7] * w1 + W[i, _IN + 8] * w2 + (hx * u1 - hy * u0)
-            f0 = m * u0 - (hy * w2 - hz * w1)
-            f1 = m * u1 - (hz * w0 - hx * w2)
-            f2 = m * u2 - (hx * w1 - hy * w0)
-            ke += w0 * n0 + w1 * n1 + w2 * n2 + u0 * f0 + u1 * f1 + u2 * f2
+            n0, n1, n2, f0, f1, f2 = _momentum_s(W, i, m)
+            ke += (W[i, _V] * n0 + W[i, _V + 1] * n1 + W[i, _V + 2] * n2
+                   + W[i, _V + 3] * f0 + W[i, _V + 4] * f1 + W[i, _V + 5] * f2)
             out[2] += n0
             out[3] += n1
             out[4] += n2

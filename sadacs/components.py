@@ -46,6 +46,7 @@ class FEComponent:
     nodes : (n, 3) m, component frame.
     M, K : (d n, d n) csr, mass (kg, kg m, kg m^2) and stiffness (N/m, N, N m/rad); DOF d*i+j
         is component j of node i: ux uy uz (d = 3), then rx ry rz (d = 6, small rotations).
+        None in a shell (``box_component(..., matrices=False)``: what the cache key needs).
     interfaces : rigid spiders (RBE2: every DOF of their nodes follows the interface's rigid
         motion), 6 DOF each at their reference point, disjoint node sets; with d = 6 one node
         may be an interface on its own (its 6 DOF are the boundary).
@@ -110,10 +111,16 @@ def _check_fittable(nodes, ids, what: str, fit: str, remedy: str) -> None:
                          f"their line is undefined (give {remedy})")
 
 
-def box_component(name: str, spec, material) -> FEComponent:
-    """Build a structured solid box component from a scenario ``BoxComponent`` and ``Material``."""
+def box_component(name: str, spec, material, matrices: bool = True) -> FEComponent:
+    """Build a structured solid box component from a scenario ``BoxComponent`` and ``Material``.
+
+    ``matrices=False`` builds its shell: mesh, interface and sensor node sets (all checked) and
+    the ``spec`` that identifies it, with ``M = K = None``: what the reduction cache's key needs,
+    without the assembly (most of a cached set-up's time)."""
     nodes, elements = fe.box_mesh(spec.size, spec.corner, spec.divisions, spec.element)
-    M, K = fe.assemble(nodes, elements, spec.element, material.E, material.nu, material.rho)
+    M = K = None
+    if matrices:
+        M, K = fe.assemble(nodes, elements, spec.element, material.E, material.nu, material.rho)
 
     def node_sets(kind: str, at_node: bool) -> list[NodeSet]:
         """Interfaces (reference point: the face centre or the given point) or sensors
@@ -140,7 +147,7 @@ def box_component(name: str, spec, material) -> FEComponent:
     masses = [LumpedMass(np.asarray(m.point, float), float(m.mass), np.asarray(m.inertia, float),
                          _patch_nodes(nodes, elements, m, f"components.{name}.masses.{i}"))
               for i, m in enumerate(getattr(spec, "masses", []))]
-    return with_lumped_masses(comp, masses)
+    return with_lumped_masses(comp, masses) if matrices else comp
 
 
 def _face_centre(spec, face: str) -> np.ndarray:
@@ -597,4 +604,4 @@ def imported_component(name: str, fe_model, spec, where: str | None = None) -> F
     masses = [LumpedMass(np.asarray(m.point, float), float(m.mass), np.asarray(m.inertia, float),
                          _imported_patch(fe_model, m, f"{where}.masses.{i}", False)[0])
               for i, m in enumerate(getattr(spec, "masses", []))]
-    return with_lumped_masses(comp, masses)
+    return with_lumped_masses(comp, masses) if matrices else comp

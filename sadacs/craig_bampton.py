@@ -18,6 +18,7 @@ A rigid component reduces to the 6 coordinates of its rigid motion at the compon
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 import contextlib
 import functools
 import hashlib
@@ -579,27 +580,57 @@ def _check_consistent(rc: ReducedComponent) -> None:
 source_digest(REDUCTION_MODULES)
 
 
+#: entries this process has read, by (path, mtime_ns, size, key): a sweep or a benchmark builds
+#: the same components many times; a rewritten or replaced file has another stamp and is read anew
+_LOADED: OrderedDict = OrderedDict()
+_LOADED_LIMIT = 64
+
+
+def _read_only(rc: ReducedComponent) -> ReducedComponent:
+    """The entry's arrays made read-only: one object is shared by every simulator of the process."""
+    for f in (*_FIELDS, "shapes"):
+        a = getattr(rc, f)
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    return rc
+
+
 def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes: bool = False,
-                  stats: dict | None = None) -> ReducedComponent:
+                  stats: dict | None = None, build=None) -> ReducedComponent:
     """:func:`reduce_component` through the on-disk cache (``cache_dir=False`` disables it;
     None: :func:`default_cache_dir`). An entry is used only if the key stored in it equals this
     component's (:func:`reduction_key_text`, code version included); ``stats`` counts
     ``reductions``, ``cache_hits`` and ``cache_rejected`` (entries present under the name but made
-    from another key, which are then overwritten)."""
+    from another key, which are then overwritten).
+
+    ``comp`` may be a shell (a ``spec``, node sets, no matrices) with ``build()`` returning the
+    full component: the key is the shell's, the assembly happens only on a miss. An entry read
+    once is kept in memory (read-only arrays) while its file is unchanged."""
     if cache_dir is False:
-        return reduce_component(comp, keep_shapes)
+        return reduce_component(build() if build is not None else comp, keep_shapes)
     cache_dir = Path(cache_dir) if cache_dir else default_cache_dir()
     version = reduction_code_version()
     key_text = reduction_key_text(comp, keep_shapes, version)
     key = key_digest(key_text)
     path = reduction_path(cache_dir, comp, key)
-    if path.exists():
+    try:
+        st = path.stat()
+    except OSError:
+        st = None
+    if st is not None:
+        stamp = (str(path), st.st_mtime_ns, st.st_size, key)
         try:
-            rc = load_reduced(path, key, key_text, version)
+            rc = _LOADED.get(stamp)
+            if rc is None:
+                rc = _read_only(load_reduced(path, key, key_text, version))
             if (rc.name, rc.n_nodes, rc.interface_names, rc.sensor_names) != (
                     comp.name, comp.n_nodes, tuple(i.name for i in comp.interfaces),
                     tuple(s.name for s in comp.sensors)) or (keep_shapes and rc.shapes is None):
                 raise ValueError("entry does not describe this component")
+            _LOADED[stamp] = rc
+            _LOADED.move_to_end(stamp)
+            while len(_LOADED) > _LOADED_LIMIT:
+                _LOADED.popitem(last=False)
             if stats is not None:
                 stats["cache_hits"] = stats.get("cache_hits", 0) + 1
             return rc
@@ -609,6 +640,8 @@ def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes:
         except Exception:       # a corrupt entry is deleted and recomputed, never trusted
             with contextlib.suppress(OSError):
                 path.unlink()
+    if build is not None:
+        comp = build()
     rc = reduce_component(comp, keep_shapes)
     if stats is not None:
         stats["reductions"] = stats.get("reductions", 0) + 1

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .components import FEComponent, box_component, imported_component, rigid_component
-from .craig_bampton import ReducedComponent, delivered_component, reduce_cached, reduce_rigid
+from .craig_bampton import (ReducedComponent, canonical_json, delivered_component, reduce_cached,
+                            reduce_rigid)
 from .gimbal import sequence_axes
 from .rotations import quat_to_matrix
 from .scenario import (BoxComponent, CraigBamptonComponent, MatricesComponent, MeshComponent,
@@ -131,6 +132,21 @@ def _read(fn, where: str, files: str):
         raise ValueError(f"{where}: {files}: {msg}") from None
 
 
+#: box shells (mesh and node sets, no matrices) by the canonical text of what builds them: a sweep
+#: or a benchmark builds the same components many times in one process
+_SHELLS: dict = {}
+
+
+def _box_shell(cname: str, spec: BoxComponent, material) -> FEComponent:
+    key = canonical_json({"name": cname, "spec": spec.model_dump(), "material": material.model_dump()})
+    shell = _SHELLS.get(key)
+    if shell is None:
+        if len(_SHELLS) >= 64:
+            _SHELLS.clear()
+        shell = _SHELLS[key] = box_component(cname, spec, material, matrices=False)
+    return shell
+
+
 def reduced_component(cname: str, sc: Scenario, cache_dir=None, keep_shapes: bool = False,
                       stats: dict | None = None) -> ReducedComponent:
     """Component ``cname`` in reduced coordinates: an FE model through the Craig-Bampton
@@ -150,6 +166,10 @@ def reduced_component(cname: str, sc: Scenario, cache_dir=None, keep_shapes: boo
             cname, M, K, tuple(spec.interfaces), [p.point for p in spec.interfaces.values()],
             tuple(spec.sensors), [p.point for p in spec.sensors.values()], out, spec.coordinates,
             spec.fixed_interface_modes, where)
+    if isinstance(spec, BoxComponent):     # the key from the mesh alone; assembled on a miss only
+        mat = sc.materials[spec.material]
+        return reduce_cached(_box_shell(cname, spec, mat), cache_dir, keep_shapes, stats,
+                             build=lambda: box_component(cname, spec, mat))
     return reduce_cached(fe_component(cname, sc), cache_dir, keep_shapes, stats)
 
 

@@ -49,6 +49,34 @@ def same_reduction(a, b):
 # reduction cache
 # ---------------------------------------------------------------------------------------------
 
+
+def test_a_cache_hit_assembles_nothing_and_a_rewritten_entry_is_read_again(tmp_path, monkeypatch):
+    """The key of a box component comes from its shell (mesh and node sets, no matrices): equal to
+    the assembled component's, so a hit needs no assembly; the entry read once is kept in memory
+    only while its file is unchanged (a rewritten file is read again, a corrupt one recomputed)."""
+    from sadacs import fe
+    from sadacs.system import build_system
+    spec = plate().spec["component"]
+    box = BoxComponent(**spec)
+    full, shell = box_component("plate", box, AL), box_component("plate", box, AL, matrices=False)
+    assert shell.M is None and shell.K is None
+    assert reduction_key_text(shell) == reduction_key_text(full)
+    sc = load_scenario(HUB_PLATE, ["components.plate.divisions=[3,1,1]"])
+    first = build_system(sc, tmp_path)                       # a miss: assembled and reduced
+    calls = []
+    real = fe.assemble
+    monkeypatch.setattr(fe, "assemble", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = build_system(sc, tmp_path)
+    assert calls == [], "a cache hit must not assemble the FE model"
+    same_reduction(again.comps[1], first.comps[1])
+    with pytest.raises(ValueError):                           # shared entries are read-only
+        again.comps[1].M[0, 0] = 1.0
+    (f,) = [p for p in tmp_path.glob("*.npz") if "plate" in p.name]
+    f.write_bytes(f.read_bytes()[:100])                       # corrupt: recomputed, not served from memory
+    third = build_system(sc, tmp_path)
+    assert calls, "a corrupt entry must be rebuilt (assembled again), not served from memory"
+    same_reduction(third.comps[1], first.comps[1])
+
 def test_reduction_entry_stores_its_full_key(tmp_path):
     comp = plate()
     reduce_cached(comp, tmp_path)

@@ -604,4 +604,4 @@ def imported_component(name: str, fe_model, spec, where: str | None = None) -> F
     masses = [LumpedMass(np.asarray(m.point, float), float(m.mass), np.asarray(m.inertia, float),
                          _imported_patch(fe_model, m, f"{where}.masses.{i}", False)[0])
               for i, m in enumerate(getattr(spec, "masses", []))]
-    return with_lumped_masses(comp, masses) if matrices else comp
+    return with_lumped_masses(comp, masses)

@@ -62,12 +62,18 @@ def time_at(front: list[dict], level: float, time_key: str = "wall_s") -> float:
     return min(ok) if ok else np.inf
 
 
-def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s") -> list[dict]:
+def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s",
+             resolution: float = 0.0) -> list[dict]:
     """Matched-accuracy speedups at error levels both fronts reach. A front reaches a level E
     when one of its points has error <= E, so the levels start at the larger of the two best
     errors; they run (log-spaced) up to the smaller of the two worst errors, or are that one level
     when the worst error of one front is below the other's best (every configuration of one code
-    is more accurate than the other's best: then only the other's best can be matched)."""
+    is more accurate than the other's best: then only the other's best can be matched).
+
+    ``resolution`` (the truth's error bar): each level is also read with errors that differ by
+    less than it taken as equal (a point reaches E when its error <= E + resolution, for both
+    codes alike): ``*_resolved``. The strict reading ranks errors a thousandth of the error bar
+    apart (two update thresholds whose histories differ by 2e-4 of the flexible excursion)."""
     if not fast_front or not ref_front:
         return []
     lo = max(min(p["error"] for p in fast_front), min(p["error"] for p in ref_front))
@@ -78,7 +84,9 @@ def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s")
     out = []
     for E in levels:
         tf, tr = time_at(fast_front, E, time_key), time_at(ref_front, E, time_key)
-        out.append({"error_level": float(E), "fast_s": tf, "reference_s": tr, "speedup": tr / tf})
+        tfr, trr = time_at(fast_front, E + resolution, time_key), time_at(ref_front, E + resolution, time_key)
+        out.append({"error_level": float(E), "fast_s": tf, "reference_s": tr, "speedup": tr / tf,
+                    "fast_s_resolved": tfr, "reference_s_resolved": trr, "speedup_resolved": trr / tfr})
     return out
 
 
@@ -193,7 +201,7 @@ def write_outputs(out: Path, summary: dict, points: list[dict]) -> dict:
     ok = [p for p in points if p["status"] == "ok"]
     fast_front = pareto([p for p in ok if p["code"] == "sadacs"])
     ref_front = pareto([p for p in ok if p["code"] == "exudyn"])
-    sp = speedups(fast_front, ref_front)
+    sp = speedups(fast_front, ref_front, resolution=float(summary["truth_error_bar"]))
     below = _front_below(fast_front, ref_front)
     _figure(out / "fronts.png", ok, fast_front, ref_front, summary["truth_error_bar"], summary["scenario"])
     summary = {**summary, "speedups": sp, "fast_front_below": below}
@@ -275,9 +283,14 @@ def _report(path, summary, fast_front, ref_front, sp, below, points):
              "`points.csv`.", "",
              "## Speedup at matched accuracy (read off the fronts)", ""]
     if sp:
-        lines += ["| error level | fastest sadacs s | fastest Exudyn s | speedup |", "|---|---|---|---|"]
-        lines += [f"| {s['error_level']:.3g} | {s['fast_s']:.4g} | {s['reference_s']:.4g} | {s['speedup']:.0f}x |"
-                  for s in sp]
+        lines += ["Strict: a code reaches a level when one of its settings has error <= the level. Within the "
+                  f"truth's error bar ({summary['truth_error_bar']:.3g}): errors closer than it are taken as equal "
+                  "(error <= level + error bar, both codes alike), since the truth cannot rank them.", "",
+                  "| error level | fastest sadacs s | fastest Exudyn s | speedup | within the error bar: sadacs s | "
+                  "Exudyn s | speedup |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {s['error_level']:.3g} | {s['fast_s']:.4g} | {s['reference_s']:.4g} | {s['speedup']:.0f}x | "
+                  f"{s.get('fast_s_resolved', float('nan')):.4g} | {s.get('reference_s_resolved', float('nan')):.4g} | "
+                  f"{s.get('speedup_resolved', float('nan')):.0f}x |" for s in sp]
     else:
         lines.append("The fronts share no error level (no matched-accuracy speedup can be read).")
     lines += ["", f"sadacs front below Exudyn's over the shared error range: {below}.", "",

@@ -56,3 +56,19 @@ def test_a_front_is_not_below_where_the_other_is_faster_between_its_own_points()
     ref = pareto(pts((0.5, 5.0), (0.05, 100.0)))
     assert _front_below(fast, ref) is False
     assert min(s["speedup"] for s in speedups(fast, ref)) == pytest.approx(0.5)
+
+
+def test_within_the_error_bar_errors_closer_than_it_are_equal_for_both_codes():
+    """Two fast settings 2e-4 apart with a truth error bar of 0.02: strictly, the lowest level is
+    reached only by the slow one (0.18 at 0.05 s); within the error bar both reach it, and so does
+    the reference's 0.19 run, so the reading is the two codes' fastest runs within the bar."""
+    fast = pareto(pts((0.1802, 0.015), (0.1800, 0.05)))
+    ref = pareto(pts((0.19, 0.6), (0.165, 0.9), (0.03, 2.0)))
+    strict = speedups(fast, ref)
+    assert strict[0]["error_level"] == pytest.approx(0.18)
+    assert strict[0]["speedup"] == pytest.approx(0.9 / 0.05)
+    res = speedups(fast, ref, resolution=0.02)
+    assert res[0]["speedup_resolved"] == pytest.approx(0.6 / 0.015)
+    assert res[0]["speedup"] == pytest.approx(strict[0]["speedup"])     # the strict reading unchanged
+    # no resolution: the two readings agree
+    assert all(s["speedup_resolved"] == s["speedup"] for s in speedups(fast, ref))

@@ -112,7 +112,8 @@ def _retained(sc: Scenario, cache_dir=None) -> tuple[int, int]:
 def ablations(sc: Scenario, fast: Run, cache_dir=None):
     """(label, simulator keywords) of the ablation runs that change the physics of this scene:
     the flexible part off (any flexible scene); eq 23 off where modes are truncated; half the
-    retained modes where more than one is retained; no mode updates where the run updates."""
+    retained modes where more than one is retained; no mode updates where the run updates; the
+    other damping model where the scene is damped."""
     retained, total = _retained(sc, cache_dir)
     if total == 0:
         return []
@@ -123,6 +124,13 @@ def ablations(sc: Scenario, fast: Run, cache_dir=None):
         out.append((f"half the modes ({retained // 2} of {retained})", {"retained": retained // 2}))
     if fast.result.counters.get("mode_updates", 0) > 0:
         out.append(("no mode updates", {"mode_updates": False}))
+    if sc.solver.modal_damping > 0:
+        # the reference damps each body's clamped modes ("components"); "system" damps every
+        # system mode: the row shows what the difference of the two models weighs
+        other = "system" if sc.solver.damping_model == "components" else "components"
+        label = {"system": "damping on every system mode (not the reference's model)",
+                 "components": "damping as the reference's (the bodies' clamped modes)"}[other]
+        out.append((label, {"damping_model": other}))
     return out
 
 

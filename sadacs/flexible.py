@@ -186,16 +186,46 @@ class FlexibleModel:
         return 0.5 * float(v @ v + (self.omega ** 2) @ (eta ** 2))
 
 
+def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
+    """The bodies' structural damping in their stacked reduced coordinates, block-diagonal: each
+    flexible body's modes clamped at its reference interface (the eigenmodes of its reduced model
+    with that interface's 6 coordinates held) get the damping ratio ``zeta``,
+    ``C_b = M_r V diag(2 zeta w) V^T M_r`` on the other coordinates (``V^T M_r V = I``), zero on
+    the held ones and on rigid bodies: no rigid motion of a body is damped. The damping the
+    reference (Exudyn, ``reference.exudyn_run``) gives each floating-frame body: its frame is
+    attached at that interface and its modal coordinates are the others."""
+    n = sum(c.n for c in comps)
+    out = np.zeros((n, n))
+    o = 0
+    for c, ref in zip(comps, reference_interface):
+        if not c.rigid and zeta > 0:
+            held = c.n_fixed + 6 * int(ref) + np.arange(6)
+            keep = np.setdiff1d(np.arange(c.n), held)
+            Mr = c.M[np.ix_(keep, keep)]
+            Kr = c.K[np.ix_(keep, keep)]
+            lam, V = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T))
+            MV = Mr @ V
+            Cb = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
+            out[np.ix_(o + keep, o + keep)] = 0.5 * (Cb + Cb.T)
+        o += c.n
+    return out
+
+
 def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndarray,
                    zeta: float, residual: bool, retained: int | None = None,
-                   axis_damping: np.ndarray | None = None) -> FlexibleModel:
+                   axis_damping: np.ndarray | None = None,
+                   structural: np.ndarray | None = None) -> FlexibleModel:
     """Assemble the FB from a merged model, its modes, input map B (nx, n_in) and output map
     C (n_out, nx).
 
-    The modal damping model: ``zeta`` (the scenario's ``modal_damping``) on every retained mode,
-    plus the gimbal dampers' action on the flexible angles by its diagonal,
+    The modal damping model: ``zeta`` (the scenario's ``modal_damping``) on every retained mode
+    (``damping_model = "system"``), or, with ``structural`` (the bodies' damping matrix in their
+    stacked reduced coordinates, :func:`component_damping`: ``damping_model = "components"``),
+    its diagonal on the system modes, ``zeta_i = phi_i^T L^T C L phi_i / (2 omega_i)``; plus the
+    gimbal dampers' action on the flexible angles by its diagonal,
     ``zeta_i += sum_a c_a phi_ia^2 / (2 omega_i)`` (``axis_damping``: c per free axis, N m s/rad,
-    in the order of ``merged.theta_index``; the usual approximation of non-proportional damping)."""
+    in the order of ``merged.theta_index``). Diagonals: the usual approximation of
+    non-proportional damping, exact to first order in the damping for separated frequencies."""
     r = modes.retained if retained is None else retained
     S = modes.shapes[:, :r]
     omega = modes.omega[:r]
@@ -205,7 +235,11 @@ def build_flexible(merged: Merged, modes: SystemModes, B: np.ndarray, C: np.ndar
         D = C @ X
     else:
         D = np.zeros((C.shape[0], B.shape[1]))
-    z = np.full(r, float(zeta))
+    if structural is not None:
+        Y = merged.L_stack @ S                              # the modes in the bodies' coordinates
+        z = np.einsum("ij,ij->j", Y, structural @ Y) / (2.0 * omega) if r else np.zeros(0)
+    else:
+        z = np.full(r, float(zeta))
     if axis_damping is not None and r and np.any(np.asarray(axis_damping) > 0):
         phi = S[merged.theta_index]                         # (n_free, r)
         z = z + (np.asarray(axis_damping, float) @ phi ** 2) / (2.0 * omega)

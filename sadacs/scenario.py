@@ -491,6 +491,9 @@ class Solver(_Model):
     retained_modes: Int | None = Field(default=None, ge=0, description="override cutoff_hz by a count")
     residual: Bool = True
     modal_damping: Num = Field(default=0.0, ge=0, lt=1)
+    damping_model: Literal["system", "components"] = Field(
+        default="system", description="system: modal_damping on every flexible system mode; components: on "
+        "every body's modes clamped at its reference interface, projected on the system modes (the reference's)")
     update_threshold_deg: Num = Field(default=5.0, gt=0)
     mode_updates: Bool = True
     rigid_substeps: Int = Field(default=1, ge=1)

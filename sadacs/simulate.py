@@ -41,7 +41,8 @@ import numpy as np
 from . import loop as _loop
 from . import rigid as rb
 from .rigid.so3 import quat_of, rotvec_of_composition
-from .flexible import FlexibleModel, build_flexible, map_state, step_modal
+from .flexible import FlexibleModel, build_flexible, component_damping, map_state, step_modal
+from .memo import by_identity
 from .loads import command_value
 from .merge import merge
 from .modes import system_modes
@@ -174,6 +175,8 @@ ENERGY_GROWTH = 0.05
 ENVELOPE_RATE_RATIO = 0.3
 #: flexible models kept in a shared (sweep) mode cache, oldest dropped first
 SHARED_MODES_MAX = 64
+#: the bodies' structural damping matrices (damping_model "components"), per system's components and ratio
+_STRUCTURAL: dict = {}
 #: flexible rotations (rad) of a gimbal angle beyond which the small-rotation (linear) flexible
 #: model loses accuracy at the percent level (theta^2 / 6 > 0.2 %)
 ENVELOPE_FLEX_ROTATION = 0.1
@@ -195,7 +198,8 @@ class Simulator:
 
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
-                 mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None):
+                 mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None,
+                 damping_model: str | None = None):
         """``system``: a built system of this scenario (else built here). ``shared_modes``: a
         dict of flexible models by exact configuration, shared with other simulators of the same
         plant (same :func:`plant_key`: their FB at a configuration is identical), e.g. the points
@@ -226,6 +230,17 @@ class Simulator:
                                        for c in sc.controllers)
         self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
+        # damping_model "components": the bodies' damping matrix (their clamped modes, the
+        # reference's model), projected on the system modes at each merge; "system": None
+        self.structural_damping = None
+        self.damping_model = sc.solver.damping_model if damping_model is None else damping_model
+        if self.damping_model not in ("system", "components"):
+            raise ValueError(f"damping_model: expected 'system' or 'components', got {self.damping_model!r}")
+        if self.damping_model == "components" and sc.solver.modal_damping > 0:
+            self.structural_damping = by_identity(
+                _STRUCTURAL, (s.comps,), lambda: component_damping(s.comps, s.reference_interface,
+                                                                    sc.solver.modal_damping),
+                float(sc.solver.modal_damping))
         self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
         self.shared_modes = shared_modes
@@ -284,7 +299,8 @@ class Simulator:
                                  subset=True, remove="all")
             self.counters["eigensolutions"] += 1
             fb = build_flexible(merged, modes, self._input_map(merged), self._output_map(merged),
-                                self.opts.modal_damping, self.residual, axis_damping=self.c_axis)
+                                self.opts.modal_damping, self.residual, axis_damping=self.c_axis,
+                                structural=self.structural_damping)
         self.mode_cache[key] = fb
         if exact is not None:
             self.shared_modes[exact] = fb

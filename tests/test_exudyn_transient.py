@@ -348,6 +348,24 @@ def test_agreement_with_fast_solver_hub_plate():
         assert np.abs(y - fast.column(c)).max() < tol * np.abs(y).max(), c
 
 
+def test_damping_like_the_reference_gives_its_residual_vibration():
+    """hub-plate CI, a 1.25 N m bang-bang (linear regime), 2 % damping: the tip's residual
+    vibration (rms over t >= 1.5 s, the load ends at 1 s) with ``damping_model = "components"``
+    (the reference's model: each body's modes clamped at its reference interface get the ratio) is
+    within 10 % of the reference's (measured 2.5 %); with ``"system"`` (every system mode 2 %) it
+    is 11 times the reference's: the 18 Hz pinned-free system mode has 2.75 times the ratio in the
+    reference's model (hub-plate's flexible-part error at small amplitude 0.056 -> 0.019)."""
+    sets = ["loads.drive.profile.peak=1.25", "solver.modal_damping=0.02"]
+    ref = er.run_reference(scen("hub-plate", *sets), cache_dir=False)
+    late = ref.result.t >= 1.5
+    rms = lambda r: float(np.sqrt(np.mean(r.column("sensor.panel.tip.disp.z")[late] ** 2)))
+    r_ref = rms(ref.result)
+    like = simulate(scen("hub-plate", *sets, 'solver.damping_model="components"'), progress=False)
+    other = simulate(scen("hub-plate", *sets, 'solver.damping_model="system"'), progress=False)
+    assert abs(rms(like) / r_ref - 1) < 0.1
+    assert rms(other) / r_ref > 5
+
+
 # ---------------------------------------------------------------------------------------------
 # API
 # ---------------------------------------------------------------------------------------------

@@ -76,10 +76,12 @@ def test_residual_correction_places_the_zeros():
     assert errs["false"] > 0.1
 
 
-def test_poles_are_system_modes_and_rigid_double_integrators():
+@pytest.mark.parametrize("model", ["system", "components"])
+def test_poles_are_system_modes_and_rigid_double_integrators(model):
     """Flexible poles -zeta w +- i w sqrt(1 - zeta^2): modulus the system mode's w, damping
-    ratio the scenario's modal damping; the rigid motions are exact double poles at 0."""
-    sc = load_scenario(HUB_PLATE)
+    ratio the FB's (the scenario's modal damping with the "system" damping model); the rigid
+    motions are exact double poles at 0."""
+    sc = load_scenario(HUB_PLATE, [f'solver.damping_model="{model}"'])
     sim = Simulator(sc)
     lm = linearize(sim)
     p = lm.poles()
@@ -88,7 +90,9 @@ def test_poles_are_system_modes_and_rigid_double_integrators():
     flex = p[p.imag > 1e-6]
     flex = flex[np.argsort(np.abs(flex))]
     np.testing.assert_allclose(np.abs(flex), sim.fb.omega, rtol=1e-9)
-    np.testing.assert_allclose(-flex.real / np.abs(flex), sc.solver.modal_damping, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(-flex.real / np.abs(flex), sim.fb.zeta, rtol=1e-7, atol=1e-12)
+    if model == "system":
+        np.testing.assert_allclose(sim.fb.zeta, sc.solver.modal_damping, rtol=1e-12)
 
 
 @pytest.mark.parametrize("J", [0.1, 1.0, 10.0])

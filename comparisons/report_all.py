@@ -82,7 +82,9 @@ def main(argv=None) -> int:
               "mode count), `work-precision/<scenario>/` (run time against error of both codes, Pareto fronts, "
               "matched-accuracy speedups: `sadacs bench`), `scale_laws.md` (cost against bodies, modes and mesh size, "
               "fitted exponents: `python -m comparisons.scale_laws`), `performance.md` (every speed target with its "
-              "number, met or not: `python -m comparisons.performance`)."]
+              "number, met or not: `python -m comparisons.performance`), `floor-study/<scenario>/` (the fast "
+              "solver's error under scalings of the drive's amplitude and time scale and of its settings: where "
+              "the error floor comes from; `python -m comparisons.floor_study FILE`)."]
     (REPORTS / "README.md").write_text("\n".join(lines) + "\n")
     return 0
 

@@ -80,7 +80,8 @@ def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s",
     hi = max(lo, min(max(p["error"] for p in fast_front), max(p["error"] for p in ref_front)))
     if not np.isfinite(lo):
         return []
-    levels = np.geomspace(lo, hi, n_levels) if hi > lo * (1 + 1e-12) else np.array([lo])
+    # levels closer together than the truth's error bar are one level (it cannot tell them apart)
+    levels = np.geomspace(lo, hi, n_levels) if hi > lo * (1 + 1e-12) and hi - lo > resolution else np.array([lo])
     out = []
     for E in levels:
         tf, tr = time_at(fast_front, E, time_key), time_at(ref_front, E, time_key)

@@ -72,3 +72,5 @@ def test_within_the_error_bar_errors_closer_than_it_are_equal_for_both_codes():
     assert res[0]["speedup"] == pytest.approx(strict[0]["speedup"])     # the strict reading unchanged
     # no resolution: the two readings agree
     assert all(s["speedup_resolved"] == s["speedup"] for s in speedups(fast, ref))
+    # a shared range narrower than the error bar is one level
+    assert len(speedups(fast, ref, resolution=0.02)) == 1 and len(speedups(fast, ref)) == 6

@@ -97,13 +97,43 @@ def run_case(path, variant, overrides, progress=print) -> dict:
     truth = refine(sc, lambda h: run_reference(sc, step=h, progress=False), rigid_df, ew, None,
                    size=size, progress=progress)
     res = Simulator(sc).run(progress=False)
-    rows = compare_tables(res.to_frame(), truth.truth, ew, rigid_df=rigid_df, size=size)
+    fast = res.to_frame()
+    rows = compare_tables(fast, truth.truth, ew, rigid_df=rigid_df, size=size)
     err, col, _ = headline(rows)
     by = {r["column"]: r for r in rows}
-    return {"error": err, "column": col, "early": float(by[col]["flex_early"]) if col else math.nan,
-            "flex_scale": float(by[col]["flex_scale"]) if col else math.nan,
-            "truth_step": truth.steps[-1], "truth_error_bar": truth.ref_error,
-            "reference_error_column": truth.ref_error_column, "mode_updates": res.counters["mode_updates"]}
+    out = {"error": err, "column": col, "early": float(by[col]["flex_early"]) if col else math.nan,
+           "flex_scale": float(by[col]["flex_scale"]) if col else math.nan,
+           "truth_step": truth.steps[-1], "truth_error_bar": truth.ref_error,
+           "reference_error_column": truth.ref_error_column, "mode_updates": res.counters["mode_updates"]}
+    if col:
+        out.update(late_drift(truth.truth, fast, rigid_df, col, drive_end(sc)))
+    return out
+
+
+def drive_end(sc) -> float:
+    d = drive(sc)
+    return d["start"] + d["dur"]
+
+
+def late_drift(truth, fast, rigid_df, col: str, t_end: float) -> dict:
+    """The flexible parts' drift after the drive: slopes of straight lines fitted to the truth's and
+    the fast solver's flexible part of ``col`` over the last (T - t_end) / 2 of the run (per
+    second, the column's unit), and the headline metric of ``col`` with the difference of the two
+    lines removed after the drive: what is left once a secular drift of the rigid motion, which the rigid
+    tree (undeformed mass properties) cannot produce, is taken out."""
+    import numpy as np
+    t = truth["t"].to_numpy()
+    ft = truth[col].to_numpy() - rigid_df[col].to_numpy()
+    fs = fast[col].to_numpy() - rigid_df[col].to_numpy()
+    m = t >= t_end + 0.5 * (t[-1] - t_end)
+    if m.sum() < 3:
+        return {}
+    pt, ps = np.polyfit(t[m], ft[m], 1), np.polyfit(t[m], fs[m], 1)
+    d = np.where(t >= t_end, np.polyval(ps, t) - np.polyval(pt, t), 0.0)
+    scale = float(np.max(np.abs(ft)))
+    rms = lambda x: float(np.sqrt(np.mean(x ** 2)))
+    return {"truth_drift_per_s": float(pt[0]), "fast_drift_per_s": float(ps[0]),
+            "error_without_drift": rms(fs - ft - d) / scale if scale > 0 else math.nan}
 
 
 def exponents(df) -> dict:
@@ -128,12 +158,17 @@ def write_report(out: Path, sc, d: dict, df, expo: dict, wall: float) -> None:
              f"file's settings; each case against its own truth (the reference refined three times). "
              "Error: the flexible-part headline (worst `flex_nrms`: the difference over the truth's "
              "flexible excursion); `early`: the same column's error in the early window.", "",
-             "| case | amplitude | time scale | error | column | early | flexible excursion | truth step s | "
-             "truth error bar | mode updates |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "`drift`: slopes of lines fitted to the truth's and the fast solver's flexible part of that column "
+             "over the second half of the time after the drive ends (per second); `without drift`: the error "
+             "with the difference of the two lines taken out after the drive.", "",
+             "| case | amplitude | time scale | error | column | early | flexible excursion | truth drift /s | "
+             "sadacs drift /s | without drift | truth step s | truth error bar | mode updates |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in df.iterrows():
         lines.append(f"| {r['case']} | {r['amplitude']:g} | {r['time_scale']:g} | {r['error']:.3g} | "
-                     f"`{r['column']}` | {r['early']:.3g} | {r['flex_scale']:.3g} | {r['truth_step']:.4g} | "
-                     f"{r['truth_error_bar']:.3g} | {r['mode_updates']} |")
+                     f"`{r['column']}` | {r['early']:.3g} | {r['flex_scale']:.3g} | {r.get('truth_drift_per_s', math.nan):.3g} | "
+                     f"{r.get('fast_drift_per_s', math.nan):.3g} | {r.get('error_without_drift', math.nan):.3g} | "
+                     f"{r['truth_step']:.4g} | {r['truth_error_bar']:.3g} | {r['mode_updates']} |")
     lines += ["", "Observed exponents of the error (log ratio of two cases over log ratio of their factors):", ""]
     lines += [f"- {k}: {v:.2f}" for k, v in expo.items()]
     lines += ["", "Reading (module docstring): an error of the step or the truncation moves with the settings "

@@ -27,6 +27,7 @@ import json
 import os
 import re
 import secrets
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -584,6 +585,7 @@ source_digest(REDUCTION_MODULES)
 #: the same components many times; a rewritten or replaced file has another stamp and is read anew
 _LOADED: OrderedDict = OrderedDict()
 _LOADED_LIMIT = 64
+_LOADED_LOCK = threading.Lock()
 
 
 def _read_only(rc: ReducedComponent) -> ReducedComponent:
@@ -619,30 +621,34 @@ def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes:
         st = None
     if st is not None:
         stamp = (str(path), st.st_mtime_ns, st.st_size, key)
-        try:
+        with _LOADED_LOCK:
             rc = _LOADED.get(stamp)
+        try:
             if rc is None:
                 rc = _read_only(load_reduced(path, key, key_text, version))
             if (rc.name, rc.n_nodes, rc.interface_names, rc.sensor_names) != (
                     comp.name, comp.n_nodes, tuple(i.name for i in comp.interfaces),
                     tuple(s.name for s in comp.sensors)) or (keep_shapes and rc.shapes is None):
                 raise ValueError("entry does not describe this component")
-            _LOADED[stamp] = rc
-            _LOADED.move_to_end(stamp)
-            while len(_LOADED) > _LOADED_LIMIT:
-                _LOADED.popitem(last=False)
-            if stats is not None:
-                stats["cache_hits"] = stats.get("cache_hits", 0) + 1
-            return rc
         except StaleEntry:      # made from another key: absent; recomputed and overwritten below
             if stats is not None:
                 stats["cache_rejected"] = stats.get("cache_rejected", 0) + 1
         except Exception:       # a corrupt entry is deleted and recomputed, never trusted
             with contextlib.suppress(OSError):
                 path.unlink()
+        else:
+            if rc.shapes is None:       # (full shapes can be large: not kept)
+                with _LOADED_LOCK:
+                    _LOADED[stamp] = rc
+                    _LOADED.move_to_end(stamp)
+                    while len(_LOADED) > _LOADED_LIMIT:
+                        _LOADED.popitem(last=False)
+            if stats is not None:
+                stats["cache_hits"] = stats.get("cache_hits", 0) + 1
+            return rc
     if build is not None:
         comp = build()
-    rc = reduce_component(comp, keep_shapes)
+    rc = _read_only(reduce_component(comp, keep_shapes))     # as a hit returns it
     if stats is not None:
         stats["reductions"] = stats.get("reductions", 0) + 1
     try:

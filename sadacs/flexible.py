@@ -27,7 +27,7 @@ import scipy.linalg as sla
 
 from .memo import by_identity
 from .merge import Merged
-from .modes import SystemModes, residual_flexibility
+from .modes import SystemModes, residual_flexibility, rigid_coordinates
 
 
 @dataclass(frozen=True)
@@ -190,10 +190,11 @@ def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
     """The bodies' structural damping in their stacked reduced coordinates, block-diagonal: each
     flexible body's modes clamped at its reference interface (the eigenmodes of its reduced model
     with that interface's 6 coordinates held) get the damping ratio ``zeta``,
-    ``C_b = M_r V diag(2 zeta w) V^T M_r`` on the other coordinates (``V^T M_r V = I``), zero on
-    the held ones and on rigid bodies: no rigid motion of a body is damped. The damping the
-    reference (Exudyn, ``reference.exudyn_run``) gives each floating-frame body: its frame is
-    attached at that interface and its modal coordinates are the others."""
+    ``C_k = M_r V diag(2 zeta w) V^T M_r`` on the other coordinates taken relative to the held
+    interface's rigid motion (``V^T M_r V = I``); zero on rigid bodies: no rigid motion of a body
+    is damped. The damping the reference (Exudyn, ``reference.exudyn_run``) gives each
+    floating-frame body: its frame is attached at that interface and its modal coordinates are
+    the others' motion relative to it."""
     n = sum(c.n for c in comps)
     out = np.zeros((n, n))
     o = 0
@@ -205,8 +206,18 @@ def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
             Kr = c.K[np.ix_(keep, keep)]
             lam, V = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T))
             MV = Mr @ V
-            Cb = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
-            out[np.ix_(o + keep, o + keep)] = 0.5 * (Cb + Cb.T)
+            Ck = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
+            # the floating frame's coordinates are relative to the reference interface's rigid
+            # motion: z_rel = P z with P = I - G E_ref (G: the body's rigid motions carried by that
+            # interface), so the damping is P^T C P, which no rigid motion of the body excites
+            # (the other interfaces' coordinates are absolute; held out alone, a rigid motion of a
+            # body with several interfaces would be damped)
+            G = rigid_coordinates(c, int(ref))
+            P = np.eye(c.n)
+            P[:, held] -= G
+            Cb = np.zeros((c.n, c.n))
+            Cb[np.ix_(keep, keep)] = 0.5 * (Ck + Ck.T)
+            out[o:o + c.n, o:o + c.n] = P.T @ Cb @ P
         o += c.n
     return out
 

@@ -237,10 +237,12 @@ class Simulator:
         if self.damping_model not in ("system", "components"):
             raise ValueError(f"damping_model: expected 'system' or 'components', got {self.damping_model!r}")
         if self.damping_model == "components" and sc.solver.modal_damping > 0:
-            self.structural_damping = by_identity(
-                _STRUCTURAL, (s.comps,), lambda: component_damping(s.comps, s.reference_interface,
-                                                                    sc.solver.modal_damping),
-                float(sc.solver.modal_damping))
+            def build():
+                C = component_damping(s.comps, s.reference_interface, sc.solver.modal_damping)
+                C.setflags(write=False)            # shared by the simulators of this system
+                return C
+            self.structural_damping = by_identity(_STRUCTURAL, (s.comps, s.reference_interface), build,
+                                                  float(sc.solver.modal_damping))
         self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
         self.shared_modes = shared_modes

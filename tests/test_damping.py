@@ -47,8 +47,13 @@ def test_system_model_gives_every_mode_the_ratio_and_components_differ_on_a_free
     np.testing.assert_allclose(z2, 2 * zc, rtol=1e-12)
 
 
-def test_no_rigid_motion_of_a_body_is_damped():
-    s = sim('solver.damping_model="components"')
+@pytest.mark.parametrize("scene", ["hub-plate", "paper-tree-slew"])
+def test_no_rigid_motion_of_a_body_is_damped(scene):
+    """Also on a body with three interfaces (paper-tree-slew's bus), whose other interfaces'
+    coordinates are absolute: held out alone, its rigid motions were damped (|C G| 1478 of
+    |C| 1787 before the relative coordinates)."""
+    s = Simulator(load_scenario(HUB_PLATE.parent / f"{scene}.toml", ['solver.damping_model="components"',
+                                                                     "solver.modal_damping=0.01"], "ci"))
     comps = s.system.comps
     C = component_damping(comps, s.system.reference_interface, 0.01)
     o = 0
@@ -98,3 +103,11 @@ def test_the_clamped_modes_are_the_reference_s_on_a_body_with_three_interfaces()
     np.testing.assert_allclose(ours[-n:], theirs[-n:], rtol=1e-6, atol=1e-9 * theirs.max())
     fixed_only = 2 * 0.01 * np.sort(comp.omega_fixed)
     assert not np.allclose(np.sort(ours)[-len(fixed_only):], fixed_only, rtol=1e-3)
+    # the whole form, not only its rates: map our coordinates relative to the held interface
+    # (z_held = 0) to Exudyn's modal ones through the nodal shapes of both bases (the same
+    # subspace), e = T z, and compare C with T^T D T
+    shaped = build_system(sc, keep_shapes=True).comps[b]
+    Psi = shaped.shapes[:, keep]
+    T, *_ = np.linalg.lstsq(Phi, Psi, rcond=None)
+    assert np.abs(Phi @ T - Psi).max() <= 1e-8 * np.abs(Psi).max()
+    np.testing.assert_allclose(C[np.ix_(keep, keep)], T.T @ D @ T, atol=1e-7 * np.abs(D).max())

@@ -427,6 +427,14 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
              f"({getattr(refi, 'truth_name', 'the Exudyn reference at its finest step')}, "
              f"{refi.steps[-1]:.4g} s) with an estimated error of **{refi.ref_error:.3g}** "
              f"(`{refi.ref_error_column}`); the truth is {conv}.", ""]
+    if sc.solver.modal_damping > 0:
+        notes.append(
+            f"Damping: {sc.solver.modal_damping:g} with `solver.damping_model = \"{sc.solver.damping_model}\"`"
+            + (" (each body's modes clamped at its reference interface: the damping the reference applies)."
+               if sc.solver.damping_model == "components" else
+               " (every system mode; the reference can only damp each body's clamped modes, so the errors include "
+               "the difference of the two damping models).")
+            + " The ablation row with the other model shows what the difference weighs.")
     lines += [f"- {n}" for n in notes]
     extremes = None
     tip = "sensor.beam.tip.disp.y"

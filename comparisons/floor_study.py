@@ -35,6 +35,7 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from sadacs.scenario import load_scenario
@@ -105,8 +106,17 @@ def run_case(path, variant, overrides, progress=print) -> dict:
            "flex_scale": float(by[col]["flex_scale"]) if col else math.nan,
            "truth_step": truth.steps[-1], "truth_error_bar": truth.ref_error,
            "reference_error_column": truth.ref_error_column, "mode_updates": res.counters["mode_updates"]}
+    out["by_column"] = {r["column"]: float(r["flex_nrms"]) for r in rows
+                        if r.get("flex_signal") and np.isfinite(r["flex_nrms"])}
     if col:
-        out.update(late_drift(truth.truth, fast, rigid_df, col, drive_end(sc)))
+        dr = late_drift(truth.truth, fast, rigid_df, col, drive_end(sc))
+        if dr:
+            # the headline metric of that column once the two lines' difference is taken out
+            fixed = fast.copy()
+            fixed[col] = fixed[col].to_numpy() - dr.pop("line_difference")
+            again = compare_tables(fixed, truth.truth, ew, columns=[col], rigid_df=rigid_df, size=size)
+            dr["error_without_drift"] = float(again[0]["flex_nrms"])
+        out.update(dr)
     return out
 
 
@@ -118,11 +128,16 @@ def drive_end(sc) -> float:
 def late_drift(truth, fast, rigid_df, col: str, t_end: float) -> dict:
     """The flexible parts' drift after the drive: slopes of straight lines fitted to the truth's and
     the fast solver's flexible part of ``col`` over the last (T - t_end) / 2 of the run (per
-    second, the column's unit), and the headline metric of ``col`` with the difference of the two
-    lines removed after the drive: what is left once a secular drift of the rigid motion, which the rigid
-    tree (undeformed mass properties) cannot produce, is taken out."""
-    import numpy as np
+    second, the column's unit), the difference of the two lines after the drive
+    (``line_difference``, zero before it: what a secular drift of the rigid motion, which the
+    rigid tree with undeformed mass properties cannot produce, adds to the fast solver's error),
+    and ``error_without_drift``: the rms of the error with it taken out over the truth's largest
+    flexible excursion of the column (``run_case`` replaces it by the headline metric itself).
+    The three tables are on one time grid (the solver's samples)."""
     t = truth["t"].to_numpy()
+    if not (len(t) == len(fast) == len(rigid_df) and np.allclose(fast["t"].to_numpy(), t)
+            and np.allclose(rigid_df["t"].to_numpy(), t)):
+        raise ValueError("late_drift: the tables must share one time grid")
     ft = truth[col].to_numpy() - rigid_df[col].to_numpy()
     fs = fast[col].to_numpy() - rigid_df[col].to_numpy()
     m = t >= t_end + 0.5 * (t[-1] - t_end)
@@ -133,13 +148,14 @@ def late_drift(truth, fast, rigid_df, col: str, t_end: float) -> dict:
     scale = float(np.max(np.abs(ft)))
     rms = lambda x: float(np.sqrt(np.mean(x ** 2)))
     return {"truth_drift_per_s": float(pt[0]), "fast_drift_per_s": float(ps[0]),
+            "window_s": float(t[-1] - t[m][0]), "line_difference": d,
             "error_without_drift": rms(fs - ft - d) / scale if scale > 0 else math.nan}
 
 
-def exponents(df) -> dict:
-    """Observed exponents of the error in the amplitude (each amplitude against the next) and in
-    the time scale (s = 2 against 1)."""
-    e = dict(zip(df["case"], df["error"]))
+def exponents(df, key: str = "error") -> dict:
+    """Observed exponents of the error (``key``: a column of ``df``) in the amplitude (each
+    amplitude against the next) and in the time scale (s = 2 against 1)."""
+    e = dict(zip(df["case"], df[key]))
     out = {}
     a = [f"amplitude {x:g}" for x in AMPLITUDES]
     for (x0, k0), (x1, k1) in zip(zip(AMPLITUDES, a), zip(AMPLITUDES[1:], a[1:])):
@@ -161,13 +177,17 @@ def write_report(out: Path, sc, d: dict, df, expo: dict, wall: float) -> None:
              "`drift`: slopes of lines fitted to the truth's and the fast solver's flexible part of that column "
              "over the second half of the time after the drive ends (per second); `without drift`: the error "
              "with the difference of the two lines taken out after the drive.", "",
-             "| case | amplitude | time scale | error | column | early | flexible excursion | truth drift /s | "
-             "sadacs drift /s | without drift | truth step s | truth error bar | mode updates |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"`error of {df['base_column'].iloc[0]}`: that column (the first case's headline) in every case, "
+             "for exponents of one quantity. Errors below the truth's error bar measure nothing finer than it.", "",
+             "| case | amplitude | time scale | error | column | error of the first case's column | early | "
+             "flexible excursion | truth drift /s | sadacs drift /s | fit window s | without drift | truth step s | "
+             "truth error bar | mode updates |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in df.iterrows():
         lines.append(f"| {r['case']} | {r['amplitude']:g} | {r['time_scale']:g} | {r['error']:.3g} | "
-                     f"`{r['column']}` | {r['early']:.3g} | {r['flex_scale']:.3g} | {r.get('truth_drift_per_s', math.nan):.3g} | "
-                     f"{r.get('fast_drift_per_s', math.nan):.3g} | {r.get('error_without_drift', math.nan):.3g} | "
+                     f"`{r['column']}` | {r['base_column_error']:.3g} | {r['early']:.3g} | {r['flex_scale']:.3g} | "
+                     f"{r.get('truth_drift_per_s', math.nan):.3g} | {r.get('fast_drift_per_s', math.nan):.3g} | "
+                     f"{r.get('window_s', math.nan):.3g} | {r.get('error_without_drift', math.nan):.3g} | "
                      f"{r['truth_step']:.4g} | {r['truth_error_bar']:.3g} | {r['mode_updates']} |")
     lines += ["", "Observed exponents of the error (log ratio of two cases over log ratio of their factors):", ""]
     lines += [f"- {k}: {v:.2f}" for k, v in expo.items()]
@@ -187,15 +207,19 @@ def run(path, variant=None, overrides=(), out=None, progress=print) -> dict:
     d = drive(sc)
     out = Path(out or f"reports/floor-study/{sc.name}{'-' + variant if variant else ''}")
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows, base_col = [], None
     for label, a, s, sets in cases(sc):
         progress(f"[{sc.name}] {label}: {' '.join(sets)}")
         r = run_case(path, variant, [*overrides, *sets], progress=lambda m: None)
-        rows.append({"case": label, "amplitude": a, "time_scale": s, "overrides": " ".join(sets), **r})
+        by = r.pop("by_column")
+        base_col = base_col or r["column"]          # the first case's (amplitude 1) headline column
+        rows.append({"case": label, "amplitude": a, "time_scale": s, "overrides": " ".join(sets), **r,
+                     "base_column": base_col, "base_column_error": by.get(base_col, math.nan)})
         progress(f"  error {r['error']:.3g} ({r['column']}), truth error bar {r['truth_error_bar']:.3g}")
         pd.DataFrame(rows).to_csv(out / "cases.csv", index=False, float_format="%.6g")   # kept as it goes
     df = pd.DataFrame(rows)
-    expo = exponents(df)
+    expo = {**{f"headline, {k}": v for k, v in exponents(df).items()},
+            **{f"`{base_col}`, {k}": v for k, v in exponents(df, "base_column_error").items()}}
     write_report(out, sc, d, df, expo, time.perf_counter() - t0)
     return {"scenario": sc.name, "exponents": expo, "errors": dict(zip(df["case"], df["error"]))}
 

@@ -130,10 +130,11 @@ def main(argv=None):
                               f"both fronts reach", val + f" ({size} size)",
                               size == "full" and bool(sp) and min(sp) >= need, f"reports/work-precision/{d}"))
             spr = [x["speedup_resolved"] for x in w["speedups"] if "speedup_resolved" in x]
-            if spr:     # the same levels, errors closer than the truth's error bar taken as equal
-                lines.append(line(f"the same, errors within the truth's error bar ({w['truth_error_bar']:.2g}) taken as "
-                                  f"equal", f"{min(spr):.0f}x - {max(spr):.0f}x at {len(spr)} levels ({size} size)",
-                                  size == "full" and min(spr) >= need, f"reports/work-precision/{d}"))
+            if spr:     # the same levels, errors closer than the truth's error bar taken as equal:
+                        # a reading beside the target's, not the target's status
+                lines.append(f"| (the same levels read with errors within the truth's error bar, "
+                             f"{w['truth_error_bar']:.2g}, taken as equal) | {min(spr):.0f}x - {max(spr):.0f}x "
+                             f"({size} size) | reading | reports/work-precision/{d} |")
             lines.append(line(f"sadacs front below Exudyn's on {name} ({size} size)", str(w["fast_front_below"]),
                               bool(w["fast_front_below"]), f"reports/work-precision/{d}"))
         if not found:

@@ -80,8 +80,7 @@ def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s",
     hi = max(lo, min(max(p["error"] for p in fast_front), max(p["error"] for p in ref_front)))
     if not np.isfinite(lo):
         return []
-    # levels closer together than the truth's error bar are one level (it cannot tell them apart)
-    levels = np.geomspace(lo, hi, n_levels) if hi > lo * (1 + 1e-12) and hi - lo > resolution else np.array([lo])
+    levels = np.geomspace(lo, hi, n_levels) if hi > lo * (1 + 1e-12) else np.array([lo])
     out = []
     for E in levels:
         tf, tr = time_at(fast_front, E, time_key), time_at(ref_front, E, time_key)
@@ -289,7 +288,7 @@ def _report(path, summary, fast_front, ref_front, sp, below, points):
                   "(error <= level + error bar, both codes alike), since the truth cannot rank them.", "",
                   "| error level | fastest sadacs s | fastest Exudyn s | speedup | within the error bar: sadacs s | "
                   "Exudyn s | speedup |", "|---|---|---|---|---|---|---|"]
-        lines += [f"| {s['error_level']:.3g} | {s['fast_s']:.4g} | {s['reference_s']:.4g} | {s['speedup']:.0f}x | "
+        lines += [f"| {s['error_level']:.4g} | {s['fast_s']:.4g} | {s['reference_s']:.4g} | {s['speedup']:.0f}x | "
                   f"{s.get('fast_s_resolved', float('nan')):.4g} | {s.get('reference_s_resolved', float('nan')):.4g} | "
                   f"{s.get('speedup_resolved', float('nan')):.0f}x |" for s in sp]
     else:

@@ -50,15 +50,23 @@ def test_late_drift_removes_a_difference_of_lines_after_the_drive_only():
     assert out["truth_drift_per_s"] == pytest.approx(2e-4, rel=0.05)
     assert abs(out["fast_drift_per_s"]) < 1e-5
     assert out["error_without_drift"] < 0.02
-    # an error before the drive is not a drift: it stays
-    fast2 = pd.DataFrame({"t": t, "c": osc + np.where(t < t_end, 5e-4, 0.0)})
-    assert late_drift(fast2, fast2.assign(c=osc), rigid, "c", t_end)["error_without_drift"] > 0.1
+    # an error before the drive is not a drift: exactly it stays, and only the line difference
+    # after the drive is taken out (a removal extended backwards would change it)
+    offset = np.where(t < t_end, 5e-4, 0.0)
+    fast2 = pd.DataFrame({"t": t, "c": osc + offset})
+    out2 = late_drift(truth, fast2, rigid, "c", t_end)
+    expected = np.sqrt(np.mean(offset ** 2)) / np.abs(truth["c"]).max()
+    assert out2["error_without_drift"] == pytest.approx(expected, rel=0.03)
+    assert np.all(out2["line_difference"][t < t_end] == 0.0)
+    with pytest.raises(ValueError, match="time grid"):
+        late_drift(truth, fast2.iloc[::2], rigid, "c", t_end)
 
 
 def test_exponents_are_log_ratios():
     df = pd.DataFrame({"case": ["amplitude 1", "amplitude 0.5", "amplitude 0.25", "amplitude 0.0625", "time scale 2"],
                        "error": [0.4, 0.1, 0.05, 0.05, 0.4]})
-    e = exponents(df)
+    e = exponents(df.assign(other=2 * df["error"]), "error")
+    assert exponents(df.assign(other=2 * df["error"]), "other") == pytest.approx(e)
     assert e["amplitude 1 : 0.5"] == pytest.approx(2.0)
     assert e["amplitude 0.5 : 0.25"] == pytest.approx(1.0)
     assert e["amplitude 0.25 : 0.0625"] == pytest.approx(0.0, abs=1e-12)

@@ -72,5 +72,6 @@ def test_within_the_error_bar_errors_closer_than_it_are_equal_for_both_codes():
     assert res[0]["speedup"] == pytest.approx(strict[0]["speedup"])     # the strict reading unchanged
     # no resolution: the two readings agree
     assert all(s["speedup_resolved"] == s["speedup"] for s in speedups(fast, ref))
-    # a shared range narrower than the error bar is one level
-    assert len(speedups(fast, ref, resolution=0.02)) == 1 and len(speedups(fast, ref)) == 6
+    # the levels are the strict reading's whatever the resolution
+    assert [x["error_level"] for x in speedups(fast, ref, resolution=0.02)] == \
+        [x["error_level"] for x in speedups(fast, ref)]

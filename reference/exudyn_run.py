@@ -90,6 +90,7 @@ import numpy as np
 
 from sadacs.craig_bampton import CACHE_VERSION as CB_VERSION
 from sadacs.craig_bampton import fit_operator
+from sadacs.flexible import clamped_damping
 from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
 from sadacs.scenario import Scenario
 from sadacs.simulate import SimulationResult, Simulator
@@ -274,16 +275,8 @@ def _modal_damping_matrix(modes, zeta: float) -> np.ndarray:
     """Reduced damping matrix D = M_r V diag(2 zeta w) V^T M_r of an FFRF body, with (w^2, V) the
     mass-normalised modes of its reduced model clamped at the reference interface (the floating
     frame: every Exudyn mode vanishes there): every such mode gets the damping ratio zeta."""
-    import scipy.linalg as sla
     Phi = modes.mode_basis
-    Mr = Phi.T @ (modes.fem.massMatrix @ Phi)
-    Kr = Phi.T @ (modes.fem.stiffnessMatrix @ Phi)
-    Mr, Kr = 0.5 * (Mr + Mr.T), 0.5 * (Kr + Kr.T)
-    lam, V = sla.eigh(Kr, Mr)
-    w = np.sqrt(np.clip(lam, 0.0, None))
-    MV = Mr @ V
-    D = (MV * (2.0 * zeta * w)) @ MV.T
-    return 0.5 * (D + D.T)
+    return clamped_damping(Phi.T @ (modes.fem.massMatrix @ Phi), Phi.T @ (modes.fem.stiffnessMatrix @ Phi), zeta)
 
 
 @dataclass

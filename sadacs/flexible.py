@@ -186,11 +186,22 @@ class FlexibleModel:
         return 0.5 * float(v @ v + (self.omega ** 2) @ (eta ** 2))
 
 
+def clamped_damping(M: np.ndarray, K: np.ndarray, zeta: float) -> np.ndarray:
+    """``D = M V diag(2 zeta w) V^T M`` with ``(w^2, V)`` the mass-normalised modes of (K, M):
+    the damping matrix that gives every mode of a clamped model the ratio ``zeta`` (M, K
+    symmetrised first; D symmetric)."""
+    M, K = 0.5 * (M + M.T), 0.5 * (K + K.T)
+    lam, V = sla.eigh(K, M)
+    MV = M @ V
+    D = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
+    return 0.5 * (D + D.T)
+
+
 def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
     """The bodies' structural damping in their stacked reduced coordinates, block-diagonal: each
     flexible body's modes clamped at its reference interface (the eigenmodes of its reduced model
     with that interface's 6 coordinates held) get the damping ratio ``zeta``,
-    ``C_k = M_r V diag(2 zeta w) V^T M_r`` on the other coordinates taken relative to the held
+    ``C_k`` (:func:`clamped_damping` of their M, K) on the other coordinates taken relative to the held
     interface's rigid motion (``V^T M_r V = I``); zero on rigid bodies: no rigid motion of a body
     is damped. The damping the reference (Exudyn, ``reference.exudyn_run``) gives each
     floating-frame body: its frame is attached at that interface and its modal coordinates are
@@ -202,11 +213,7 @@ def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
         if not c.rigid and zeta > 0:
             held = c.n_fixed + 6 * int(ref) + np.arange(6)
             keep = np.setdiff1d(np.arange(c.n), held)
-            Mr = c.M[np.ix_(keep, keep)]
-            Kr = c.K[np.ix_(keep, keep)]
-            lam, V = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T))
-            MV = Mr @ V
-            Ck = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
+            Ck = clamped_damping(c.M[np.ix_(keep, keep)], c.K[np.ix_(keep, keep)], zeta)
             # the floating frame's coordinates are relative to the reference interface's rigid
             # motion: z_rel = P z with P = I - G E_ref (G: the body's rigid motions carried by that
             # interface), so the damping is P^T C P, which no rigid motion of the body excites
@@ -216,7 +223,7 @@ def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
             P = np.eye(c.n)
             P[:, held] -= G
             Cb = np.zeros((c.n, c.n))
-            Cb[np.ix_(keep, keep)] = 0.5 * (Ck + Ck.T)
+            Cb[np.ix_(keep, keep)] = Ck
             out[o:o + c.n, o:o + c.n] = P.T @ Cb @ P
         o += c.n
     return out

@@ -6,14 +6,16 @@ solver. Every point is validated before any run starts (a bad key or value refus
 sweep, naming it). Each run gives one row: the overrides, the cost counters and, for every
 output column, its minimum, maximum and final value. Runs go one after another, or on a Dask
 scheduler: ``--workers N`` (a local cluster of N single-threaded worker processes bound to
-127.0.0.1) or ``--scheduler ADDRESS`` (a running cluster); results are taken as they complete.
+127.0.0.1) or ``--scheduler ADDRESS`` (a running cluster); points go to the workers in chunks of
+a few (:func:`chunk_size`: about four tasks per worker slot, at most :data:`CHUNK_MAX` points) and
+results are taken as the chunks complete.
 
 Sweeps that lose nothing
 ------------------------
 Journal. With a journal (:class:`Journal`; the CLI keeps one at ``OUT.journal.jsonl`` next to
 ``-o OUT``, or at ``--journal PATH``; without either, stdout mode, there is none) every finished
 point is appended at once as one JSON line, written with one ``write`` and ``fsync``'ed, so a
-SIGKILL loses at most the points in flight. The file (JSON Lines, UTF-8)::
+SIGKILL loses at most the points in flight (on Dask, the chunks in flight). The file (JSON Lines, UTF-8)::
 
     {"format": "sadacs-sweep-journal", "version": 1, "scenario": "<path>",
      "scenario_sha256": "<sha256 of the file's bytes>", "variant": "ci" | null,
@@ -169,6 +171,22 @@ def run_point(path, overrides, variant, cache_dir=None) -> dict:
         row[f"{c}.max"] = float(np.max(col))
         row[f"{c}.final"] = float(col[-1])
     return row
+
+
+def run_points(path, points, variant, cache_dir=None) -> list[dict]:
+    """Several sweep points in one task (:func:`run_point` each, in order)."""
+    return [run_point(path, ov, variant, cache_dir) for ov in points]
+
+
+#: the most points of one Dask task (~1 s of closed-loop-slew ci): what an interruption can lose
+#: in flight per worker slot
+CHUNK_MAX = 16
+
+
+def chunk_size(n_points: int, slots: int) -> int:
+    """Points per Dask task: about four tasks per worker slot (the load stays balanced while
+    the last tasks finish), at most :data:`CHUNK_MAX`, at least 1."""
+    return max(1, min(CHUNK_MAX, -(-n_points // (4 * max(1, slots)))))
 
 
 # --- digests -------------------------------------------------------------------------------
@@ -511,15 +529,25 @@ class Sweep:
                     if old is not None:
                         signal.signal(signal.SIGINT, old)
                 client = Client(cluster)
-            for i in pending:
-                f = client.submit(run_point, self.path, self.points[i], self.variant, cache_dir, pure=False)
-                futures[f] = i
+            # points go out in chunks (a few per worker slot, at most CHUNK_MAX): one task per point
+            # cost the scheduler, which runs in this process and shares the cores with the local
+            # workers, a third of a 2-worker sweep's throughput (closed-loop-slew ci: 15.5 points/s
+            # against 10 on one process); a chunk is journalled as soon as it returns
+            slots = workers if not scheduler else max(1, sum(client.nthreads().values()))
+            size = chunk_size(len(pending), slots)
+            for c in range(0, len(pending), size):
+                idx = pending[c:c + size]
+                f = client.submit(run_points, self.path, [self.points[i] for i in idx], self.variant, cache_dir,
+                                  pure=False)
+                futures[f] = idx
             for f in as_completed(list(futures)):
-                row = f.result()
-                self._record(futures.pop(f), row)
+                rows = f.result()
+                idx = futures.pop(f)
+                for i, row in zip(idx, rows):
+                    self._record(i, row)
                 f.release()
                 if bar is not None:
-                    bar.update(1)
+                    bar.update(len(idx))
         except BaseException:
             if futures and client is not None:
                 self._harvest(client, futures, bar)
@@ -539,12 +567,13 @@ class Sweep:
     def _harvest(self, client, futures: dict, bar) -> None:
         """After an interruption: keep the results already finished, cancel the rest."""
         try:
-            for f, i in list(futures.items()):
+            for f, idx in list(futures.items()):
                 if f.status == "finished":
                     try:
-                        self._record(i, f.result(timeout=5))
+                        for i, row in zip(idx, f.result(timeout=5)):
+                            self._record(i, row)
                         if bar is not None:
-                            bar.update(1)
+                            bar.update(len(idx))
                     except Exception:
                         pass
             client.cancel([f for f in futures if f.status != "finished"])

@@ -291,3 +291,15 @@ def test_points_of_one_plant_share_it_and_give_the_rows_of_separate_runs():
     alone = simulate(load_scenario(cls, ovs[-1], "ci"), progress=False)
     for j, c in enumerate(alone.columns):
         assert rows[-1][f"{c}.final"] == float(alone.data[-1, j])          # the same run, to the bit
+
+
+def test_dask_chunks_cover_every_point_once_and_stay_small():
+    from sadacs.sweep import CHUNK_MAX, chunk_size
+    for n in (1, 2, 3, 7, 40, 999, 1000, 5000):
+        for slots in (1, 2, 8):
+            size = chunk_size(n, slots)
+            assert 1 <= size <= CHUNK_MAX
+            chunks = [list(range(n))[c:c + size] for c in range(0, n, size)]
+            assert sum(chunks, []) == list(range(n))
+            # enough tasks to keep every slot busy while the last ones finish
+            assert len(chunks) >= min(n, 4 * slots) or size == 1

@@ -301,5 +301,6 @@ def test_dask_chunks_cover_every_point_once_and_stay_small():
             assert 1 <= size <= CHUNK_MAX
             chunks = [list(range(n))[c:c + size] for c in range(0, n, size)]
             assert sum(chunks, []) == list(range(n))
-            # enough tasks to keep every slot busy while the last ones finish
-            assert len(chunks) >= min(n, 4 * slots) or size == 1
+            # the smallest chunks that make at most four tasks per worker slot, unless capped
+            smallest = next(c for c in range(1, n + 1) if -(-n // c) <= 4 * slots)
+            assert size == min(CHUNK_MAX, smallest)

@@ -21,6 +21,9 @@ singular: :func:`check_regular` detects this for the free axes of a hinge.
 """
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 
 SEQUENCES = ("121", "123", "131", "132", "212", "213", "231", "232", "312", "313", "321", "323")
@@ -52,13 +55,46 @@ def rot_axis(axis: int, angle: float) -> np.ndarray:
 def euler_and_Pi(axes, angles) -> tuple[np.ndarray, np.ndarray]:
     """(``R_pq``, ``Pi``) of :func:`euler_matrix` and :func:`Pi_matrix` from one set of elementary
     rotations (a mode update needs both at every hinge)."""
-    R1 = rot_axis(axes[0], angles[0])
-    R12 = R1 @ rot_axis(axes[1], angles[1])
+    return _euler_and_Pi(int(axes[0]), int(axes[1]), int(axes[2]),
+                         float(angles[0]), float(angles[1]), float(angles[2]))
+
+
+@nb.njit(cache=True)
+def _rot_into(axis, angle, R):
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    R[:, :] = 0.0
+    R[axis, axis] = 1.0
+    R[i, i] = c
+    R[j, j] = c
+    R[i, j] = -s
+    R[j, i] = s
+
+
+@nb.njit(cache=True)
+def _euler_and_Pi(a0, a1, a2, t0, t1, t2):
+    """Compiled :func:`euler_and_Pi` (R1 R2 R3 and the gimbal axes R1 e_a2, R1 R2 e_a3): a mode
+    update computes it at every hinge, and as small numpy products it was a fifth of a merge."""
+    R1 = np.empty((3, 3))
+    R2 = np.empty((3, 3))
+    R3 = np.empty((3, 3))
+    _rot_into(a0, t0, R1)
+    _rot_into(a1, t1, R2)
+    _rot_into(a2, t2, R3)
+    R12 = np.zeros((3, 3))
+    E = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R12[i, j] = R1[i, 0] * R2[0, j] + R1[i, 1] * R2[1, j] + R1[i, 2] * R2[2, j]
+    for i in range(3):
+        for j in range(3):
+            E[i, j] = R12[i, 0] * R3[0, j] + R12[i, 1] * R3[1, j] + R12[i, 2] * R3[2, j]
     P = np.zeros((3, 3))
-    P[axes[0], 0] = 1.0
-    P[:, 1] = R1[:, axes[1]]
-    P[:, 2] = R12[:, axes[2]]
-    return R12 @ rot_axis(axes[2], angles[2]), P
+    P[a0, 0] = 1.0
+    for i in range(3):
+        P[i, 1] = R1[i, a1]
+        P[i, 2] = R12[i, a2]
+    return E, P
 
 
 def euler_matrix(axes, angles) -> np.ndarray:
@@ -116,6 +152,12 @@ def check_regular(name: str, sequence: str, angles, free, tol: float = 1e-3, Pi=
     :func:`singularity_measure`.
     """
     axes = sequence_axes(sequence)
+    if Pi is not None and bool(np.all(free)):
+        # three unit columns: s_min >= |det Pi| / (s_max s_mid) >= |det Pi| / 3, so a determinant
+        # of at least 3 tol is regular without the SVD (a mode update checks every hinge)
+        (a, b, c), (d, e, f), (g, h, i) = Pi.tolist()
+        if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) >= 3.0 * tol:
+            return
     s = singularity_measure(axes, angles, free, Pi)
     if s < tol:
         kind = "proper Euler" if axes[0] == axes[2] else "Tait-Bryan"

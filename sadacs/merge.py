@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba as nb
 import numpy as np
 
 from .components import transport
@@ -211,7 +212,7 @@ class _Static:
     of every body's M and K scatter into constant parts ``M0``, ``K0`` (with the springs in
     ``K0s``); a mode update adds only the coupling blocks through the dependent coordinates."""
     __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord",
-                 "free", "theta_J", "T_rigid_in", "port_plan")
+                 "free", "theta_J", "T_rigid_in", "port_plan", "free_cols", "root_motion", "eye_free")
 
     def __init__(self, system: System):
         self.offsets, self.theta_index, self.nx = layout(system)
@@ -242,6 +243,11 @@ class _Static:
         # per hinge: its free axes, their flexible angles' positions in x, and (rigid q body)
         # the transport of the inboard interface motion to the component origin
         self.free = [np.flatnonzero(hd.free) for hd in system.hinges]
+        # the columns of the free axes' rotations in a rigid-motion block, the root's unit motions
+        self.free_cols = [6 + hd.free_index[f] for hd, f in zip(system.hinges, self.free)]
+        self.root_motion = np.zeros((6, 6 + system.n_free))
+        self.root_motion[:, :6] = np.eye(6)
+        self.eye_free = np.eye(system.n_free)
         self.theta_J = [self.theta_index[hd.free_index[f]] for hd, f in zip(system.hinges, self.free)]
         self.T_rigid_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard])
                            if system.comps[hd.q_body].rigid else None for hd in system.hinges]
@@ -256,13 +262,34 @@ def _static(system: System) -> _Static:
     return st
 
 
+@nb.njit(cache=True, error_model="numpy")
 def _add_coupling(out, start, n_indep, J, V, A_ID, A_DD) -> None:
-    """``out += L^T A L - (its independent block)``: the blocks through the dependent coordinates."""
-    s = slice(start, start + n_indep)
-    B = A_ID @ V
-    out[s, J] += B
-    out[J, s] += B.T
-    out[J[:, None], J] += V.T @ A_DD @ V
+    """``out += L^T A L - (its independent block)``: the blocks through the dependent coordinates,
+    ``B = A_ID V`` into rows ``start .. start + n_indep`` at columns J (and transposed) and
+    ``V^T A_DD V`` at (J, J). Compiled: as numpy fancy-indexed adds these small blocks were a
+    third of a merge (paper-tree-slew)."""
+    nd = V.shape[0]
+    nj = V.shape[1]
+    for i in range(n_indep):
+        for c in range(nj):
+            b = 0.0
+            for d in range(nd):
+                b += A_ID[i, d] * V[d, c]
+            out[start + i, J[c]] += b
+            out[J[c], start + i] += b
+    AV = np.empty((nd, nj))
+    for d in range(nd):
+        for c in range(nj):
+            t = 0.0
+            for e in range(nd):
+                t += A_DD[d, e] * V[e, c]
+            AV[d, c] = t
+    for a in range(nj):
+        for c in range(nj):
+            t = 0.0
+            for d in range(nd):
+                t += V[d, a] * AV[d, c]
+            out[J[a], J[c]] += t
 
 
 def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
@@ -288,21 +315,24 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             continue
         hd = system.hinges[h]
         E, Pi = euler_and_Pi(hd.axes, angles[h])            # R_pq (eq 4 transposed) and Pi (eq 5)
-        if check:
+        free = st.free[h]
+        if check and len(free) > 1:                           # (one free axis cannot lock)
             check_regular(hd.name, hd.sequence, angles[h], hd.free, Pi=Pi)
         C = hinge_rotation(system, h, angles[h], E)           # R_{q <- p}
         C_qp[h] = C
         if st.port_plan[h] is None:
             st.port_plan[h] = _port_plan(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
         J, W = _port_motion(st.port_plan[h], L[hd.p_body])
-        V = _block6(C) @ W                                    # p port motion in the q frame
-        free = st.free[h]
+        # V = [blockdiag(C, C) W, G]: the p port motion in the q frame, then the free axes'
+        # rotations G = [0; q_triad Qi[:, free]]
+        nw = W.shape[1]
+        V = np.zeros((6, nw + len(free)))
+        np.matmul(C, W[:3], out=V[:3, :nw])
+        np.matmul(C, W[3:], out=V[3:, :nw])
         if len(free):
             Qi[h] = E.T @ Pi                                  # eq 9
-            G = np.zeros((6, len(free)))
-            G[3:] = hd.q_triad @ Qi[h][:, free]
+            np.matmul(hd.q_triad, Qi[h][:, free], out=V[3:, nw:])
             J = np.concatenate([J, st.theta_J[h]])
-            V = np.hstack([V, G])
         if comp.rigid:
             # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
             V = st.T_rigid_in[h] @ V
@@ -332,19 +362,19 @@ def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None) -
     st = _static(system)
     nr = 6 + system.n_free
     mot = [None] * system.n_bodies
-    root = np.zeros((6, nr))
-    root[:, :6] = np.eye(6)
-    mot[system.order[0]] = root
+    mot[system.order[0]] = st.root_motion.copy()
     for b in system.order[1:]:
         h = system.hinge_of[b]
         hd = system.hinges[h]
         C = hinge_rotation(system, h, angles[h]) if C_qp is None else C_qp[h]
         m_p = st.T_port[h] @ mot[hd.p_body]                # the p body's port motion
-        m_q = np.vstack([C @ m_p[:3], C @ m_p[3:]])         # in the q frame
-        free = np.flatnonzero(hd.free)
+        m_q = np.empty((6, nr))                             # in the q frame
+        np.matmul(C, m_p[:3], out=m_q[:3])
+        np.matmul(C, m_p[3:], out=m_q[3:])
+        free = st.free[h]
         if len(free):
             Q = Qi_matrix(hd.axes, angles[h]) if Qi is None or Qi[h] is None else Qi[h]
-            m_q[3:, 6 + hd.free_index[free]] += hd.q_triad @ Q[:, free]
+            m_q[3:, st.free_cols[h]] += hd.q_triad @ Q[:, free]
         mot[b] = st.T_in[h] @ m_q
     return mot
 
@@ -369,5 +399,5 @@ def rigid_basis(system: System, offsets, theta_index, nx, angles, C_qp=None, Qi=
     for b in system.order:
         start, indep, _ = offsets[b]
         R[start:start + len(indep)] = T[b] @ mot[b]
-    R[theta_index, 6:] = np.eye(system.n_free)
+    R[theta_index, 6:] = _static(system).eye_free
     return R

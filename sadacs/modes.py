@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import blas, lapack
 
 from .merge import Merged
 
@@ -26,6 +27,8 @@ from .merge import Merged
 class ModeError(RuntimeError):
     pass
 
+
+_EPS = float(np.finfo(float).eps)
 
 #: complements up to this dimension are solved completely (then sliced): faster than a subset
 FULL_EIG_MAX = 200
@@ -58,12 +61,22 @@ def expected_rigid_count(merged: Merged, system) -> int:
 
 
 def _rigid_columns(merged: Merged, system, remove: str) -> list[int]:
-    cols = list(range(6))
-    for hd in system.hinges:
-        for a in np.flatnonzero(hd.free):
-            if remove == "all" or not (merged.springs and hd.stiffness[a] > 0):
-                cols.append(6 + int(hd.free_index[a]))
-    return cols
+    """Columns of ``merged.rigid_basis`` that are removed: the 6 free-floating motions, then the
+    free axes (all, or those without a spring in K); kept per system (a mode update asks each time)."""
+    memo = getattr(system, "_rigid_columns_memo", None)
+    if memo is None:
+        memo = {}
+        object.__setattr__(system, "_rigid_columns_memo", memo)     # a cache on the frozen system
+    key = (remove, bool(merged.springs))
+    cols = memo.get(key)
+    if cols is None:
+        cols = list(range(6))
+        for hd in system.hinges:
+            for a in np.flatnonzero(hd.free):
+                if remove == "all" or not (merged.springs and hd.stiffness[a] > 0):
+                    cols.append(6 + int(hd.free_index[a]))
+        memo[key] = cols
+    return list(cols)
 
 
 def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: int | None = None,
@@ -82,13 +95,16 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     # the balanced basis the eigensolution keeps its accuracy at any size (hub-plate scaled to
     # 10 mm: frequencies 3e-5 off without it)
     dsc = 1.0 / np.sqrt(np.maximum(np.diag(merged.M), 1e-300))
-    M = merged.M * np.outer(dsc, dsc)
-    K = merged.K * np.outer(dsc, dsc)
+    dd = np.outer(dsc, dsc)
+    M = merged.M * dd
+    K = merged.K * dd
     cols = _rigid_columns(merged, system, remove)
     n_r = len(cols)
     MR = M @ (merged.rigid_basis[:, cols] / dsc[:, None])
-    Q, _ = np.linalg.qr(MR, mode="complete")
-    Z = Q[:, n_r:]
+    # the dense factorisations below call LAPACK and BLAS directly: on these small matrices
+    # (54-dimensional complement of paper-tree-slew) the wrappers' checks and copies were a
+    # quarter of a mode update's eigensolution; the results are the same routines'
+    Z = _complement(MR)
     n = Z.shape[1]
     if n == 0:
         return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z * dsc[:, None],
@@ -97,8 +113,11 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     # eigenproblem is then in standard form, Z^T K Z v = omega^2 v, S = Z v (what LAPACK's
     # generalised drivers do by Cholesky inside, with one triangular solve instead of three)
     Mz = Z.T @ M @ Z
-    Lm = np.linalg.cholesky(0.5 * (Mz + Mz.T))
-    Z = sla.solve_triangular(Lm, Z.T, lower=True, check_finite=False).T
+    Lm, info = lapack.dpotrf(0.5 * (Mz + Mz.T), lower=1, clean=1)
+    if info != 0:
+        raise ModeError("the merged mass matrix is not positive definite on the complement of the rigid "
+                        "motions")
+    Z = blas.dtrsm(1.0, Lm, Z, side=1, lower=1, trans_a=1)       # Z Lm^-T
     Kz = Z.T @ K @ Z
     Kz = 0.5 * (Kz + Kz.T)
     # Below FULL_EIG_MAX the complete divide-and-conquer solution is faster than the subset
@@ -108,7 +127,9 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     want_index = subset and count is not None
     hi = (2 * np.pi * cutoff_hz * 1.5) ** 2 + 1.0 if want_value else np.inf
     if n <= FULL_EIG_MAX or not (want_value or want_index):
-        lam, V = np.linalg.eigh(Kz)
+        lam, V, info = lapack.dsyevd(Kz, compute_v=1, lower=1)  # (np.linalg.eigh's driver)
+        if info != 0:
+            raise ModeError(f"the eigensolution of the merged model did not converge (LAPACK dsyevd info {info})")
         if want_value:
             keep = int(np.searchsorted(lam, hi, side="right"))
             lam, V = lam[:keep], V[:, :keep]
@@ -119,19 +140,19 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     else:
         lam, V = sla.eigh(Kz, subset_by_index=(0, min(n - 1, count)), driver="evr")
     complete = not (want_value or want_index)
-    lam_max = max(float(lam[-1]) if complete and len(lam) else 0.0, float(np.max(np.diag(Kz))))
-    tau = 1e5 * np.finfo(float).eps * max(lam_max, 1e-300)
+    lam_max = max(float(lam[-1]) if complete and len(lam) else 0.0, float(Kz.diagonal().max()))
+    tau = 1e5 * _EPS * max(lam_max, 1e-300)
     if len(lam) and lam[0] <= tau:
         raise ModeError(
             f"the merged model has a zero-energy motion besides its {n_r} rigid motions (6 "
             f"free-floating + free gimbal axes{' without springs' if remove == 'unsprung' else ''}): "
             f"the structure has a mechanism or an interface is not connected. Lowest frequencies "
             f"in the complement: {np.sqrt(np.abs(lam[:3])).tolist()} rad/s")
-    try:
-        chol = sla.cho_factor(Kz)
-    except np.linalg.LinAlgError:
+    c, info = lapack.dpotrf(Kz, lower=0)                      # (scipy's cho_factor, upper)
+    if info != 0:
         raise ModeError("the merged stiffness is not positive definite on the complement of the "
-                        "rigid motions (a mechanism)") from None
+                        "rigid motions (a mechanism)")
+    chol = (c, False)
     S = Z @ V
     S = S / np.sqrt(np.einsum("ij,ij->j", S, M @ S))          # (1 to rounding: Z^T M Z = I)
     S = S * dsc[:, None]                       # back to the merged coordinates
@@ -140,10 +161,25 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     if count is not None:
         retained = min(count, len(omega))
     elif cutoff_hz is not None:
-        retained = int(np.sum(omega <= 2 * np.pi * cutoff_hz * (1 + 1e-12)))
+        retained = int(np.searchsorted(omega, 2 * np.pi * cutoff_hz * (1 + 1e-12), side="right"))
     else:
         retained = len(omega)
     return SystemModes(omega, S, n_r, retained, Z, chol, complete)
+
+
+def _complement(W: np.ndarray) -> np.ndarray:
+    """(n, n - k) orthonormal basis of the orthogonal complement of the columns of W (n, k):
+    the trailing columns of the complete Householder Q of W (``np.linalg.qr(W, "complete")``)."""
+    n, k = W.shape
+    if k == 0:
+        return np.eye(n)
+    qr, tau, _, info = lapack.dgeqrf(W)
+    A = np.zeros((n, n), order="F")
+    A[:, :k] = qr
+    Q, _, info2 = lapack.dorgqr(A, tau)
+    if info != 0 or info2 != 0:
+        raise ModeError(f"QR of the rigid motions failed (LAPACK info {info}, {info2})")
+    return Q[:, k:]
 
 
 def elastic_flexibility(merged: Merged, modes: SystemModes, B: np.ndarray) -> np.ndarray:
@@ -153,7 +189,11 @@ def elastic_flexibility(merged: Merged, modes: SystemModes, B: np.ndarray) -> np
     equals the sum over all flexible modes of ``phi phi^T / omega^2``."""
     if modes.Z.shape[1] == 0:
         return np.zeros_like(B)
-    return modes.Z @ sla.cho_solve(modes.Kz_chol, modes.Z.T @ B)
+    c, lower = modes.Kz_chol
+    y, info = lapack.dpotrs(c, modes.Z.T @ B, lower=int(lower))  # (scipy's cho_solve)
+    if info != 0:
+        raise ModeError(f"the elastic flexibility solve failed (LAPACK dpotrs info {info})")
+    return modes.Z @ y
 
 
 def residual_flexibility(merged: Merged, modes: SystemModes, B: np.ndarray,

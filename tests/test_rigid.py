@@ -411,6 +411,21 @@ def fitted_orders(tree, q0, v0, T, hs, href, tau_fn):
     return slope(e_att), (slope(e_ang) if Q.shape[1] > 7 else None), e_att, e_ang
 
 
+def test_tableau_satisfies_the_order_four_conditions():
+    """The rigid step's tableau (data in sadacs.rigid.kernels): explicit, consistent (rows of A
+    sum to c), the eight conditions of order 4, and stage times among the three load samples a
+    step is given (0, h/2, h) with the matching load index."""
+    from sadacs.rigid.kernels import RK_A as A, RK_B as b, RK_C as c, RK_LOAD, RK_STAGES
+    assert A.shape == (RK_STAGES, RK_STAGES) and np.all(np.triu(A) == 0.0)
+    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
+    conditions = [(b.sum(), 1.0), (b @ c, 1 / 2), (b @ c**2, 1 / 3), (b @ (A @ c), 1 / 6),
+                  (b @ c**3, 1 / 4), (b @ (c * (A @ c)), 1 / 8), (b @ (A @ c**2), 1 / 12),
+                  (b @ (A @ (A @ c)), 1 / 24)]
+    for got, want in conditions:
+        assert got == pytest.approx(want, abs=1e-15)
+    np.testing.assert_array_equal(np.array([0.0, 0.5, 1.0])[RK_LOAD], c)
+
+
 def test_integrator_order_four():
     tree = spacecraft(stiff=3.0, damp=0.2)
     pt = rigid.compile_tree(tree)

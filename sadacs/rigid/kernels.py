@@ -576,10 +576,29 @@ def _fk_from_kin(I, F, q, with_vel, W, nl, Rout, pout, twist):
             R[2, c] = a20 * r0 + a21 * r1 + a22 * r2
 
 
+#: The rigid step's Butcher tableau, as data: the classical RK4 (Runge-Kutta-Munthe-Kaas on the
+#: root attitude). ``RK_C`` stage times (fractions of h), ``RK_A`` stage coefficients (explicit:
+#: strictly lower-triangular, rows summing to RK_C), ``RK_B`` weights. ``RK_LOAD``: which of the
+#: three load samples a step is given (at 0, h/2, h: the open-loop inputs are tabulated there)
+#: each stage uses, so a tableau's stage times must lie in {0, 1/2, 1}. The kernels read these
+#: module globals, which numba compiles in as constants (zero coefficients fold away); at most
+#: 4 stages (the scratch rows). ``tests/test_rigid.py`` checks the order conditions and the
+#: step's convergence order.
+RK_C = np.array([0.0, 0.5, 0.5, 1.0])
+RK_A = np.array([[0.0, 0.0, 0.0, 0.0],
+                 [0.5, 0.0, 0.0, 0.0],
+                 [0.0, 0.5, 0.0, 0.0],
+                 [0.0, 0.0, 1.0, 0.0]])
+RK_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
+RK_LOAD = np.array([0, 1, 1, 2])
+RK_STAGES = 4
+
+
 @nb.njit(**_JIT)
 def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout, kin_ready):
-    """One RKMK4 step (classical RK4 tableau; root attitude on SO(3) via dexpinv). ``kin_ready``:
-    W holds the kinematics of (q, v) already (the first stage does not recompute them).
+    """One RKMK step with the tableau ``RK_A, RK_B, RK_C`` (classical RK4; the root attitude on
+    SO(3) through dexpinv). ``kin_ready``: W holds the kinematics of (q, v) already (the first
+    stage does not recompute them).
 
     Scratch rows of Z (16, max(nv, 12)): 0-3 stage accelerations, 4-7 stage velocities, 8 stage
     velocity, 9 stage angles, 10 stage tau, 11 stage phi, 12-13 K_phi / K_r (4 x 3 each)."""
@@ -590,21 +609,25 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout, kin_ready
     E = S3[1]
     Rs = S3[2]
     _quat_to_R(q, R0)
-    for st in range(4):
-        if st == 0:
-            c = 0.0
-        elif st == 3:
-            c = h
-        else:
-            c = 0.5 * h
-        li = 0 if st == 0 else (2 if st == 3 else 1)
-        # stage state
+    for st in range(RK_STAGES):
+        li = RK_LOAD[st]
+        # stage state: x_st = x + h sum_j A[st, j] k_j (velocities, joint angles, attitude phi)
         for k in range(nv):
-            Z[8, k] = v[k] + (c * Z[st - 1, k] if st > 0 else 0.0)
+            Z[8, k] = v[k]
         for k in range(nf):
-            Z[9, k] = q[7 + k] + (c * Z[4 + st - 1, 6 + k] if st > 0 else 0.0)
+            Z[9, k] = q[7 + k]
         for k in range(3):
-            Z[11, k] = c * Z[12, 3 * (st - 1) + k] if st > 0 else 0.0
+            Z[11, k] = 0.0
+        for j in range(st):
+            a = RK_A[st, j]
+            if a != 0.0:
+                c = a * h
+                for k in range(nv):
+                    Z[8, k] += c * Z[j, k]
+                for k in range(nf):
+                    Z[9, k] += c * Z[4 + j, 6 + k]
+                for k in range(3):
+                    Z[11, k] += c * Z[12, 3 * j + k]
         # stage loads incl. springs and dampers
         for k in range(6):
             Z[10, k] = taus[li, k]
@@ -625,16 +648,27 @@ def _step_core(I, F, q, v, h, taus, fexts, has_fext, W, Z, qout, vout, kin_ready
                 Rs[r, cc] = R0[r, 0] * E[0, cc] + R0[r, 1] * E[1, cc] + R0[r, 2] * E[2, cc]
         for r in range(3):
             Z[13, 3 * st + r] = Rs[r, 0] * Z[8, 0] + Rs[r, 1] * Z[8, 1] + Rs[r, 2] * Z[8, 2]
-    h6 = h / 6.0
+    # x_new = x + h sum_j B[j] k_j
     for k in range(nv):
-        vout[k] = v[k] + h6 * (Z[0, k] + 2.0 * Z[1, k] + 2.0 * Z[2, k] + Z[3, k])
+        vout[k] = v[k]
     for k in range(nf):
-        qout[7 + k] = q[7 + k] + h6 * (Z[4, 6 + k] + 2.0 * Z[5, 6 + k] + 2.0 * Z[6, 6 + k] + Z[7, 6 + k])
+        qout[7 + k] = q[7 + k]
     for k in range(3):
-        qout[k] = q[k] + h6 * (Z[13, k] + 2.0 * Z[13, 3 + k] + 2.0 * Z[13, 6 + k] + Z[13, 9 + k])
-    px = h6 * (Z[12, 0] + 2.0 * Z[12, 3] + 2.0 * Z[12, 6] + Z[12, 9])
-    py = h6 * (Z[12, 1] + 2.0 * Z[12, 4] + 2.0 * Z[12, 7] + Z[12, 10])
-    pz = h6 * (Z[12, 2] + 2.0 * Z[12, 5] + 2.0 * Z[12, 8] + Z[12, 11])
+        qout[k] = q[k]
+    px = 0.0
+    py = 0.0
+    pz = 0.0
+    for j in range(RK_STAGES):
+        c = RK_B[j] * h
+        for k in range(nv):
+            vout[k] += c * Z[j, k]
+        for k in range(nf):
+            qout[7 + k] += c * Z[4 + j, 6 + k]
+        for k in range(3):
+            qout[k] += c * Z[13, 3 * j + k]
+        px += c * Z[12, 3 * j]
+        py += c * Z[12, 3 * j + 1]
+        pz += c * Z[12, 3 * j + 2]
     # quat_new = quat0 * rotvec_to_quat(phi)  (rotations.rotvec_to_quat formula)
     th = math.sqrt(px * px + py * py + pz * pz)
     if th < 1e-12:

@@ -27,9 +27,12 @@ attitude, 4 body rate, 5 sensor elastic displacement, 6 sensor position, 7 senso
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numba as nb
 import numpy as np
+
+from .jitcache import flush_if_dependencies_changed as _flush_if_dependencies_changed
 
 from .rigid.kernels import _energy_momentum_from_kin, _fk_from_kin, _kin, _step_core
 from .rigid.so3 import _quat_to_R, quat_of, rotvec_of_composition
@@ -367,3 +370,9 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
             if dmax > thr:
                 return UPDATE, k, steps
     return DONE, k_stop, steps
+
+
+# the compiled loop compiles in the rigid kernels and SO(3) helpers: an edit of those alone
+# must recompile it (numba's cache checks this file only)
+_flush_if_dependencies_changed(__name__, globals(), [Path(__file__).parent / "rigid" / f
+                                                     for f in ("kernels.py", "so3.py", "model.py")])

@@ -488,3 +488,44 @@ def test_cli_reference_honours_cache_dir(tmp_path, monkeypatch, capsys):
     assert main(args + ["--cache-dir", str(mine), "-o", str(tmp_path / "c.csv")]) == 0
     assert "from the result cache" in capsys.readouterr().err
     assert not env.exists() and len(list((mine / "reference").glob("*.npz"))) == 1
+
+
+def test_a_compiled_function_is_flushed_when_a_module_it_compiles_in_changes(tmp_path):
+    """numba checks a cached function against its own file only; sadacs.jitcache stamps the
+    sources it compiles in (the loop: the rigid kernels) and flushes its cache when they change."""
+    from sadacs.jitcache import flush_if_dependencies_changed
+
+    class Cache:
+        cache_path = str(tmp_path / "cache")
+        flushed = 0
+
+        def flush(self):
+            Cache.flushed += 1
+
+    def py():
+        pass
+    py.__module__ = "pkg.loop"
+    jitted = type("Dispatcher", (), {"_cache": Cache(), "py_func": py})()
+    other = type("Dispatcher", (), {"_cache": Cache(), "py_func": type("F", (), {"__module__": "pkg.other"})})()
+    dep = tmp_path / "kernels.py"
+    dep.write_text("A = 1\n")
+    ns = {"run": jitted, "imported": other}
+    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is True      # no stamp yet
+    assert Cache.flushed == 1                                                 # only this module's
+    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is False     # unchanged
+    dep.write_text("A = 2\n")
+    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is True and Cache.flushed == 2
+    assert (tmp_path / "cache" / "loop.deps.sha256").is_file()
+
+
+def test_the_compiled_loop_and_kernels_watch_their_compiled_in_modules():
+    import sadacs.loop
+    import sadacs.rigid.kernels
+    from sadacs.jitcache import sources_digest
+    from pathlib import Path
+    rigid = Path(sadacs.rigid.kernels.__file__).parent
+    for mod, deps in ((sadacs.loop, [rigid / f for f in ("kernels.py", "so3.py", "model.py")]),
+                      (sadacs.rigid.kernels, [rigid / f for f in ("so3.py", "model.py")])):
+        stamp = Path(mod.run_samples._cache.cache_path if mod is sadacs.loop else
+                     mod._step_entry._cache.cache_path) / f"{mod.__name__.rsplit('.', 1)[-1]}.deps.sha256"
+        assert stamp.read_text() == sources_digest(deps)

@@ -3,10 +3,12 @@ momentum, forward kinematics, and the RKMK4 step (see :mod:`sadacs.rigid`)."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numba as nb
 import numpy as np
 
+from ..jitcache import flush_if_dependencies_changed as _flush_if_dependencies_changed
 from .model import _F_R0, _F_P0, _F_M, _F_H, _F_IO, _F_K, _F_D, _R, _P, _S, _V, _C, _IA, _PA, _U, _DI, _UU, _A, _IN, _H, _UD
 from .so3 import _dexpinv_into, _exp_so3_into, _quat_mul, _quat_to_R
 
@@ -709,3 +711,8 @@ def _integrate_free(I, F, q0, v0, h, n, W, Z, Q, V):
     V[0] = v0
     for s in range(n):
         _step_core(I, F, Q[s], V[s], h, taus, fexts, False, W, Z, Q[s + 1], V[s + 1], False)
+
+
+# compiled in: the packed model's column constants and the SO(3) helpers (numba's cache checks
+# this file only)
+_flush_if_dependencies_changed(__name__, globals(), [Path(__file__).parent / f for f in ("so3.py", "model.py")])

@@ -16,8 +16,9 @@ Stage 2 -- the scene and its linearisation
     returns ``mbs.ComputeODE2Eigenvalues`` at rest (null-space projection of the constraints).
 
 Stage 3 -- the time run
-    :func:`reference.exudyn_run.run_reference` (which builds on this module): loads, controllers,
-    generalised-alpha integration, output channels, result cache.
+    :func:`reference.exudyn_run.run_reference` (which builds on this module): loads, controllers
+    (``reference.exudyn_scene``), generalised-alpha integration (``reference.exudyn_integrate``),
+    output channels (``reference.exudyn_probe``), result cache.
 
 Frames (same conventions as ``sadacs``)
     * A body's *component frame* is the frame of its FE model / rigid description. The root's

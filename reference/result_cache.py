@@ -9,8 +9,10 @@ the outputs, the sample period, the duration, ``solver.modal_damping``, the refe
 changes the JSON, hence the key.
 
 Code version (:func:`code_version`, once per process): a sha256 of the source files of
-``REFERENCE_MODULES`` (the reference runner and model, and the solver modules it takes its
-inputs from: scenario, system, loads, controllers, rotations, flexible's clamped damping),
+``REFERENCE_MODULES`` (the reference runner -- ``reference.exudyn_run`` and the modules it is
+split into: ``exudyn_settings``, ``exudyn_scene``, ``exudyn_probe``, ``exudyn_integrate`` -- and
+model, and the solver modules it takes its inputs from: scenario, system, loads, controllers,
+rotations, flexible's clamped damping),
 Exudyn's version and the reduction code version (:func:`sadacs.craig_bampton.reduction_code_version`: FE, component and
 reduction sources, numpy, scipy). An edit to any of these files invalidates every entry.
 
@@ -40,7 +42,8 @@ from sadacs.craig_bampton import (atomic_savez, canonical_json, default_cache_di
 #: modules whose source determines a reference result (hashed into :func:`code_version`)
 REFERENCE_MODULES = ("reference.exudyn_run", "reference.exudyn_model", "sadacs.scenario",
                      "sadacs.system", "sadacs.loads", "sadacs.gimbal", "sadacs.rotations",
-                     "sadacs.simulate", "sadacs.flexible")
+                     "sadacs.simulate", "sadacs.flexible", "reference.exudyn_settings",
+                     "reference.exudyn_scene", "reference.exudyn_probe", "reference.exudyn_integrate")
 
 
 def cache_root(cache_dir=None, sub: str = "reference") -> Path | None:

@@ -62,7 +62,9 @@ def test_hub_plate_timing_is_cold_and_warm_with_spread(hub_plate):
         assert r["reference_cold_s"] > 0 and r["reference_warm_s"] > 0
         assert r["sadacs_cold_s"] >= r["sadacs_warm_s"] * 0.5
         lo, hi = map(float, r["sadacs_cold_range"].split("-"))
-        assert lo <= r["sadacs_cold_s"] <= hi
+        # (the range is printed to 3 significant digits: a median at 0.101693 of a minimum 0.10169
+        # printed 0.102 is inside it)
+        assert lo * (1 - 5e-3) <= r["sadacs_cold_s"] <= hi * (1 + 5e-3)
         assert r["speedup_warm"] == pytest.approx(r["reference_warm_s"] / r["sadacs_warm_s"])
     # the matched-accuracy reference is at least as coarse as production, and no worse than sadacs
     m = kinds["matched accuracy"]

@@ -56,6 +56,9 @@ from .system import System, build_system
 # the rigid tree of a system
 # ---------------------------------------------------------------------------------------------
 
+_TREES: dict = {}
+
+
 def rigid_tree(system: System) -> rb.RigidTree:
     """The RB model: bodies in tree order (root first), one gimbal joint per non-root body.
     Body k of the tree is scenario body ``system.order[k]``; free axes in the global order of
@@ -214,8 +217,10 @@ class Simulator:
         self.residual = sc.solver.residual if residual is None else residual
         self.updates_enabled = (sc.solver.mode_updates if mode_updates is None else mode_updates) and s.n_free > 0
         self.retained_override = retained if retained is not None else sc.solver.retained_modes
-        self.tree = rigid_tree(s)
-        self.packed = rb.compile_tree(self.tree)
+        # the RB model is the system's: packed once per system (the points of a sweep share it),
+        # each simulator with its own scratch
+        self.tree = by_identity(_TREES, (s,), lambda: rigid_tree(s))
+        self.packed = rb.compile_tree(self.tree).with_own_scratch()
         self.q0, self.v0 = initial_state(s)
         self.pos = {b: k for k, b in enumerate(s.order)}
         self.counters = {"steps": 0, "rhs_evals": 0, "merges": 0, "eigensolutions": 0,

@@ -99,6 +99,19 @@ class PackedTree:
     def __repr__(self):
         return f"PackedTree(nb={self.nb}, nf={self.nf}, nq={self.nq}, nv={self.nv})"
 
+    def with_own_scratch(self) -> "PackedTree":
+        """The same constant model (tree, I, F, index tables shared) with its own scratch and
+        zero arrays: what a second user of one tree needs instead of packing it again."""
+        pt = PackedTree()
+        for k in self.__slots__:
+            setattr(pt, k, getattr(self, k))
+        pt.work = np.zeros_like(self.work)
+        pt.scratch = np.zeros_like(self.scratch)
+        pt.zero_fext = np.zeros_like(self.zero_fext)
+        pt.zero_fext3 = np.zeros_like(self.zero_fext3)
+        pt.zero_taus = np.zeros_like(self.zero_taus)
+        return pt
+
 
 def _check_rotation(R, what):
     R = np.asarray(R, dtype=float)

@@ -155,9 +155,11 @@ def _simulator(sc, cache_dir):
     return Simulator(sc, cache_dir, system=hit[0], shared_modes=hit[1])
 
 
-def run_point(path, overrides, variant, cache_dir=None) -> dict:
-    """One sweep point: the fast solver, summarised."""
-    sc = load_scenario(path, overrides, variant)
+def run_point(path, overrides, variant, cache_dir=None, scenario=None) -> dict:
+    """One sweep point: the fast solver, summarised. ``scenario``: the point's scenario already
+    loaded (``load_scenario(path, overrides, variant)``, as the sweep's validation did), else
+    loaded here."""
+    sc = scenario if scenario is not None else load_scenario(path, overrides, variant)
     try:
         r = _simulator(sc, cache_dir).run(progress=False)
     except RuntimeError as e:        # a diverged point is a result, not a crash of the sweep
@@ -173,9 +175,11 @@ def run_point(path, overrides, variant, cache_dir=None) -> dict:
     return row
 
 
-def run_points(path, points, variant, cache_dir=None) -> list[dict]:
-    """Several sweep points in one task (:func:`run_point` each, in order)."""
-    return [run_point(path, ov, variant, cache_dir) for ov in points]
+def run_points(path, points, variant, cache_dir=None, scenarios=None) -> list[dict]:
+    """Several sweep points in one task (:func:`run_point` each, in order; ``scenarios``: theirs,
+    loaded)."""
+    scenarios = scenarios if scenarios is not None else [None] * len(points)
+    return [run_point(path, ov, variant, cache_dir, sc) for ov, sc in zip(points, scenarios)]
 
 
 #: the most points of one Dask task (~1 s of closed-loop-slew ci): what an interruption can lose
@@ -386,6 +390,9 @@ class Sweep:
         self.keys = [k for k, _ in vary]
         planned = _points(path, vary, overrides, variant)
         self.points = [ov for ov, _ in planned]
+        # the validated scenarios are the points' inputs: run as loaded (a point's scenario is
+        # sent to its worker, 4 kB pickled, instead of parsed and validated there again)
+        self.scenarios = [sc for _, sc in planned]
         self.total = len(self.points)
         self.scenario_sha256 = _sha256_file(path)
         memo: dict = {}
@@ -490,7 +497,8 @@ class Sweep:
                 self._run_dask(pending, workers, scheduler, cache_dir, bar)
             else:
                 for i in pending:
-                    self._record(i, run_point(self.path, self.points[i], self.variant, cache_dir))
+                    self._record(i, run_point(self.path, self.points[i], self.variant, cache_dir,
+                                              self.scenarios[i]))
                     if bar is not None:
                         bar.update(1)
         except KeyboardInterrupt:
@@ -538,13 +546,16 @@ class Sweep:
             for c in range(0, len(pending), size):
                 idx = pending[c:c + size]
                 f = client.submit(run_points, self.path, [self.points[i] for i in idx], self.variant, cache_dir,
-                                  pure=False)
+                                  [self.scenarios[i] for i in idx], pure=False)
                 futures[f] = idx
             for f in as_completed(list(futures)):
                 rows = f.result()
-                idx = futures.pop(f)
-                for i, row in zip(idx, rows):
+                idx = futures[f]
+                # the chunk leaves the pending set only once all its rows are recorded: a SIGINT
+                # raised after one of them (_record) leaves the others to _harvest
+                for i, row in zip(idx, rows, strict=True):
                     self._record(i, row)
+                del futures[f]
                 f.release()
                 if bar is not None:
                     bar.update(len(idx))
@@ -570,7 +581,7 @@ class Sweep:
             for f, idx in list(futures.items()):
                 if f.status == "finished":
                     try:
-                        for i, row in zip(idx, f.result(timeout=5)):
+                        for i, row in zip(idx, f.result(timeout=5), strict=True):
                             self._record(i, row)
                         if bar is not None:
                             bar.update(len(idx))

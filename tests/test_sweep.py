@@ -304,3 +304,74 @@ def test_dask_chunks_cover_every_point_once_and_stay_small():
             # the smallest chunks that make at most four tasks per worker slot, unless capped
             smallest = next(c for c in range(1, n + 1) if -(-n // c) <= 4 * slots)
             assert size == min(CHUNK_MAX, smallest)
+
+
+def test_chunks_of_several_points_on_a_dask_cluster_equal_the_local_sweep():
+    """9 points on one worker slot go out as 3 chunks of 3 (sadacs.sweep.chunk_size)."""
+    distributed = pytest.importorskip("distributed")
+    from sadacs.sweep import chunk_size
+    vary = parse_vary(["loads.0.profile.peak=[10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0, 26.0]"])
+    assert chunk_size(9, 1) == 3
+    local = sweep(HUB_PLATE, vary, FAST, "ci", progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = sweep(HUB_PLATE, vary, FAST, "ci", scheduler=cluster.scheduler_address, progress=False)
+    assert len(remote) == 9
+    _same_table(remote, local)
+
+
+def test_an_interrupt_while_a_chunk_is_recorded_keeps_its_other_rows(monkeypatch):
+    """A SIGINT raised after the first row of a returned chunk (Sweep._record): the chunk's
+    other rows, finished, are kept by the harvest, not dropped (a fake Dask client that runs
+    each task at once)."""
+    import types
+    import sadacs.sweep as sw
+
+    class Future:
+        def __init__(self, value):
+            self.value, self.status = value, "finished"
+
+        def result(self, timeout=None):
+            return self.value
+
+        def release(self):
+            pass
+
+    class Client:
+        def __init__(self, *a, **k):
+            pass
+
+        def nthreads(self):
+            return {"w": 1}
+
+        def submit(self, fn, *args, pure=False):
+            return Future(fn(*args))
+
+        def cancel(self, futures):
+            pass
+
+        def close(self, timeout=None):
+            pass
+
+    fake = types.ModuleType("distributed")
+    fake.Client, fake.LocalCluster, fake.as_completed = Client, None, lambda fs: iter(fs)
+    monkeypatch.setitem(sys.modules, "distributed", fake)
+    monkeypatch.setattr(sw, "run_points", lambda path, points, variant, cache_dir=None, scenarios=None:
+                        [{"status": "ok", "point": ov[-1]} for ov in points])
+    vary = parse_vary(["loads.0.profile.peak=[" + ", ".join(f"{10.0 + i}" for i in range(12)) + "]"])
+    s = Sweep(HUB_PLATE, vary, FAST, "ci")
+    assert sw.chunk_size(12, 1) == 3
+    record = Sweep._record
+
+    def interrupting(self, i, row):
+        self._sigint_pending = True          # a Ctrl-C arrives while the first row is recorded
+        monkeypatch.setattr(Sweep, "_record", record)
+        record(self, i, row)
+
+    monkeypatch.setattr(Sweep, "_record", interrupting)
+    monkeypatch.setattr(s, "_prev_handler", signal.default_int_handler)
+    with pytest.raises(KeyboardInterrupt):
+        s._run_dask(s.pending, 1, "tcp://fake:1", None, None)
+    # every point had finished: all are recorded, each once, with its own row
+    assert sorted(s.rows) == list(range(12))
+    assert [s.rows[i]["point"] for i in range(12)] == [s.points[i][-1] for i in range(12)]

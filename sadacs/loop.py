@@ -32,7 +32,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from .jitcache import flush_if_dependencies_changed as _flush_if_dependencies_changed
+from .jitcache import stamp_dependencies as _stamp_dependencies
 
 from .rigid.kernels import _energy_momentum_from_kin, _fk_from_kin, _kin, _step_core
 from .rigid.so3 import _quat_to_R, quat_of, rotvec_of_composition
@@ -374,5 +374,5 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
 
 # the compiled loop compiles in the rigid kernels and SO(3) helpers: an edit of those alone
 # must recompile it (numba's cache checks this file only)
-_flush_if_dependencies_changed(__name__, globals(), [Path(__file__).parent / "rigid" / f
-                                                     for f in ("kernels.py", "so3.py", "model.py")])
+_stamp_dependencies(__name__, globals(), [Path(__file__).parent / "rigid" / f
+                                         for f in ("kernels.py", "so3.py", "model.py")])

@@ -490,42 +490,40 @@ def test_cli_reference_honours_cache_dir(tmp_path, monkeypatch, capsys):
     assert not env.exists() and len(list((mine / "reference").glob("*.npz"))) == 1
 
 
-def test_a_compiled_function_is_flushed_when_a_module_it_compiles_in_changes(tmp_path):
-    """numba checks a cached function against its own file only; sadacs.jitcache stamps the
-    sources it compiles in (the loop: the rigid kernels) and flushes its cache when they change."""
-    from sadacs.jitcache import flush_if_dependencies_changed
+def test_a_compiled_function_depends_on_the_modules_it_compiles_in(tmp_path):
+    """numba checks a cached function against its own file only; sadacs.jitcache puts a digest
+    of the sources it compiles in (the loop: the rigid kernels) into its cache's source stamp, so
+    an entry saved with other dependency sources is stale (whichever process saved it)."""
+    from sadacs.jitcache import sources_digest, stamp_dependencies
 
-    class Cache:
-        cache_path = str(tmp_path / "cache")
-        flushed = 0
+    def dispatcher(module):
+        py = type("F", (), {"__module__": module})
+        cache_file = type("CacheFile", (), {"_source_stamp": (123.0, 456)})()
+        return type("Dispatcher", (), {"_cache": type("Cache", (), {"_cache_file": cache_file})(), "py_func": py})()
 
-        def flush(self):
-            Cache.flushed += 1
-
-    def py():
-        pass
-    py.__module__ = "pkg.loop"
-    jitted = type("Dispatcher", (), {"_cache": Cache(), "py_func": py})()
-    other = type("Dispatcher", (), {"_cache": Cache(), "py_func": type("F", (), {"__module__": "pkg.other"})})()
+    mine, other = dispatcher("pkg.loop"), dispatcher("pkg.other")
     dep = tmp_path / "kernels.py"
     dep.write_text("A = 1\n")
-    ns = {"run": jitted, "imported": other}
-    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is True      # no stamp yet
-    assert Cache.flushed == 1                                                 # only this module's
-    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is False     # unchanged
-    dep.write_text("A = 2\n")
-    assert flush_if_dependencies_changed("pkg.loop", ns, [dep]) is True and Cache.flushed == 2
-    assert (tmp_path / "cache" / "loop.deps.sha256").is_file()
+    ns = {"run": mine, "imported": other}
+    assert stamp_dependencies("pkg.loop", ns, [dep]) is True
+    one = mine._cache._cache_file._source_stamp
+    assert one == ((123.0, 456), sources_digest([dep]))
+    assert other._cache._cache_file._source_stamp == (123.0, 456)          # only this module's
+    stamp_dependencies("pkg.loop", ns, [dep])                               # idempotent
+    assert mine._cache._cache_file._source_stamp == one
+    dep.write_text("A = 2\n")                                              # another process's view
+    fresh = dispatcher("pkg.loop")
+    stamp_dependencies("pkg.loop", {"run": fresh}, [dep])
+    assert fresh._cache._cache_file._source_stamp != one
 
 
-def test_the_compiled_loop_and_kernels_watch_their_compiled_in_modules():
+def test_the_compiled_loop_and_kernels_depend_on_their_compiled_in_modules():
+    from pathlib import Path
+
     import sadacs.loop
     import sadacs.rigid.kernels
     from sadacs.jitcache import sources_digest
-    from pathlib import Path
     rigid = Path(sadacs.rigid.kernels.__file__).parent
-    for mod, deps in ((sadacs.loop, [rigid / f for f in ("kernels.py", "so3.py", "model.py")]),
-                      (sadacs.rigid.kernels, [rigid / f for f in ("so3.py", "model.py")])):
-        stamp = Path(mod.run_samples._cache.cache_path if mod is sadacs.loop else
-                     mod._step_entry._cache.cache_path) / f"{mod.__name__.rsplit('.', 1)[-1]}.deps.sha256"
-        assert stamp.read_text() == sources_digest(deps)
+    for fn, deps in ((sadacs.loop.run_samples, [rigid / f for f in ("kernels.py", "so3.py", "model.py")]),
+                     (sadacs.rigid.kernels._step_entry, [rigid / f for f in ("so3.py", "model.py")])):
+        assert fn._cache._cache_file._source_stamp[1] == sources_digest(deps)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ..jitcache import flush_if_dependencies_changed as _flush_if_dependencies_changed
+from ..jitcache import stamp_dependencies as _stamp_dependencies
 from .model import _F_R0, _F_P0, _F_M, _F_H, _F_IO, _R, _P, _S, _V, _C, _IA, _PA, _U, _DI, _UU, _A, _IN, _H, _G, _UD, _NW
 from .api import _f64, compile_tree
 
@@ -499,4 +499,4 @@ def forward_dynamics_batch(tree, Q, V, TAU, F_EXT=None, n_threads=None) -> np.nd
 
 # compiled in: the packed model's column constants (numba's cache checks
 # this file only)
-_flush_if_dependencies_changed(__name__, globals(), [Path(__file__).parent / f for f in ("model.py",)])
+_stamp_dependencies(__name__, globals(), [Path(__file__).parent / f for f in ("model.py",)])

@@ -8,7 +8,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ..jitcache import flush_if_dependencies_changed as _flush_if_dependencies_changed
+from ..jitcache import stamp_dependencies as _stamp_dependencies
 from .model import _F_R0, _F_P0, _F_M, _F_H, _F_IO, _F_K, _F_D, _R, _P, _S, _V, _C, _IA, _PA, _U, _DI, _UU, _A, _IN, _H, _UD
 from .so3 import _dexpinv_into, _exp_so3_into, _quat_mul, _quat_to_R
 
@@ -583,7 +583,7 @@ def _fk_from_kin(I, F, q, with_vel, W, nl, Rout, pout, twist):
 #: strictly lower-triangular, rows summing to RK_C), ``RK_B`` weights. ``RK_LOAD``: which of the
 #: three load samples a step is given (at 0, h/2, h: the open-loop inputs are tabulated there)
 #: each stage uses, so a tableau's stage times must lie in {0, 1/2, 1}. The kernels read these
-#: module globals, which numba compiles in as constants (zero coefficients fold away); at most
+#: module globals, which numba compiles in as constants (zero coefficients are skipped); at most
 #: 4 stages (the scratch rows). ``tests/test_rigid.py`` checks the order conditions and the
 #: step's convergence order.
 RK_C = np.array([0.0, 0.5, 0.5, 1.0])
@@ -715,4 +715,4 @@ def _integrate_free(I, F, q0, v0, h, n, W, Z, Q, V):
 
 # compiled in: the packed model's column constants and the SO(3) helpers (numba's cache checks
 # this file only)
-_flush_if_dependencies_changed(__name__, globals(), [Path(__file__).parent / f for f in ("so3.py", "model.py")])
+_stamp_dependencies(__name__, globals(), [Path(__file__).parent / f for f in ("so3.py", "model.py")])

@@ -153,10 +153,11 @@ def check_regular(name: str, sequence: str, angles, free, tol: float = 1e-3, Pi=
     """
     axes = sequence_axes(sequence)
     if Pi is not None and bool(np.all(free)):
-        # three unit columns: s_min >= |det Pi| / (s_max s_mid) >= |det Pi| / 3, so a determinant
-        # of at least 3 tol is regular without the SVD (a mode update checks every hinge)
+        # three unit columns: s_min = |det Pi| / (s_max s_mid), and s_max s_mid <= (s_max^2 +
+        # s_mid^2) / 2 <= 3 / 2 (the squares sum to |Pi|_F^2 = 3), so a determinant of at least
+        # 1.5 tol is regular without the SVD (a mode update checks every hinge)
         (a, b, c), (d, e, f), (g, h, i) = Pi.tolist()
-        if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) >= 3.0 * tol:
+        if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) >= 1.5 * tol:
             return
     s = singularity_measure(axes, angles, free, Pi)
     if s < tol:

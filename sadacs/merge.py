@@ -67,13 +67,6 @@ class Merged:
         return np.vstack([Lb.toarray() for Lb in self.L])
 
 
-def _block6(C: np.ndarray) -> np.ndarray:
-    B = np.zeros((6, 6))
-    B[:3, :3] = C
-    B[3:, 3:] = C
-    return B
-
-
 def hinge_rotation(system: System, h: int, angles: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
     """R_{q <- p} (3, 3) between the component frames of hinge h's bodies at ``angles`` (3,).
     ``E``: the hinge's Euler matrix ``euler_matrix(axes, angles)`` if the caller has it."""

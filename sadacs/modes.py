@@ -120,6 +120,8 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     Z = blas.dtrsm(1.0, Lm, Z, side=1, lower=1, trans_a=1)       # Z Lm^-T
     Kz = Z.T @ K @ Z
     Kz = 0.5 * (Kz + Kz.T)
+    if not np.isfinite(Kz).all():       # (LAPACK's factorisations do not refuse NaN themselves)
+        raise ModeError("the merged model has non-finite entries (NaN or inf angles or matrices)")
     # Below FULL_EIG_MAX the complete divide-and-conquer solution is faster than the subset
     # drivers (54-dimensional complement of paper-tree-slew: 0.8 ms against 1.6 ms for the first
     # third by RRR, 1.2 ms by generalised bisection), and the subset is sliced

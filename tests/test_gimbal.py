@@ -50,7 +50,7 @@ def test_gimbal_lock_detected_at_the_singular_middle_angle(seq):
     assert d == pytest.approx(abs(np.sin(0.3)) if ax[0] == ax[2] else abs(np.sin(0.3)), rel=1e-12)
     # given Pi (a merge's path: a determinant bound decides before the SVD), the same decision
     # at every distance from the lock, on both sides of the tolerance
-    for off in (0.0, 1e-4, 5e-4, 9.9e-4, 1.01e-3, 2e-3, 2.9e-3, 3.1e-3, 0.05, 0.5):
+    for off in (0.0, 1e-4, 5e-4, 9.9e-4, 1.01e-3, 1.4e-3, 1.49e-3, 1.51e-3, 1.6e-3, 2e-3, 3.1e-3, 0.05, 0.5):
         th = [0.1, bad + off, 0.2]
         locked = singularity_measure(ax, th, [True, True, True]) < 1e-3
         for P in (None, Pi_matrix(ax, th)):

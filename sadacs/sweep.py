@@ -59,6 +59,7 @@ with other code mixes rows of both versions (pass ``--force`` after an upgrade).
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
 import hashlib
 import itertools
@@ -560,20 +561,26 @@ class Sweep:
                 if bar is not None:
                     bar.update(len(idx))
         except BaseException:
+            interrupted = True
             if futures and client is not None:
                 self._harvest(client, futures, bar)
             raise
+        else:
+            interrupted = False
         finally:
-            if client is not None:
-                try:
-                    client.close(timeout=10)
-                except Exception:
-                    pass
-            if cluster is not None:
-                try:
-                    cluster.close(timeout=10)
-                except Exception:
-                    pass
+            # torn down with tasks in flight (an interruption), Dask's and tornado's event loops
+            # may log the cancelled callbacks' tracebacks: expected, and not the user's business
+            with _quiet_logs(("distributed", "tornado", "asyncio")) if interrupted else contextlib.nullcontext():
+                if client is not None:
+                    try:
+                        client.close(timeout=10)
+                    except Exception:
+                        pass
+                if cluster is not None:
+                    try:
+                        cluster.close(timeout=10)
+                    except Exception:
+                        pass
 
     def _harvest(self, client, futures: dict, bar) -> None:
         """After an interruption: keep the results already finished, cancel the rest."""
@@ -590,6 +597,21 @@ class Sweep:
             client.cancel([f for f in futures if f.status != "finished"])
         except BaseException:       # a second Ctrl-C: give up harvesting
             pass
+
+
+@contextlib.contextmanager
+def _quiet_logs(names):
+    """Loggers ``names`` at CRITICAL within the block (their levels restored after)."""
+    import logging
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
 
 
 def _main_thread() -> bool:

@@ -175,7 +175,12 @@ def test_sigint_on_local_dask_workers_stops_cleanly(tmp_path):
     rc, err = _interrupt_after(_cmd(out, "--workers", "2", vary=(VARY4, "solver.residual=[true, false]")),
                                journal, signal.SIGINT)
     assert rc == 130, err
-    assert "Traceback" not in err
+    # the sweep handles the interrupt: no traceback of its own (a KeyboardInterrupt, a frame of
+    # sadacs). Dask's worker processes, torn down with tasks in flight, may log a cancelled
+    # callback's traceback from tornado's IO loop (seen 3 times in ~60 runs of this test on a busy
+    # machine; the sweep quiets its own process's event-loop loggers then)
+    tracebacks = err.split("Traceback (most recent call last):")[1:]
+    assert not any("KeyboardInterrupt" in tb or "/sadacs/" in tb or "sweep.py" in tb for tb in tracebacks), err
     k = len(_points_in(journal))
     assert 1 <= k < 8 and f"interrupted: {k} of 8 points finished" in err
     assert len(pd.read_csv(out)) == k

@@ -29,7 +29,6 @@ default ``reports/floor-study/<scenario>``): ``cases.csv`` and ``report.md``.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -44,6 +43,7 @@ from sadacs.simulate import Simulator
 from .compare import early_window, rigid_response
 from .convergence import refine
 from .metrics import compare_tables, headline, scene_size
+from .work_precision import scenario_parser
 
 AMPLITUDES = (1.0, 0.5, 0.25, 0.0625)
 TIME_SCALE = 2.0
@@ -225,12 +225,7 @@ def run(path, variant=None, overrides=(), out=None, progress=print) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("scenario")
-    ap.add_argument("--variant")
-    ap.add_argument("--set", action="append", default=[], dest="sets")
-    ap.add_argument("--out")
-    a = ap.parse_args(argv)
+    a = scenario_parser(__doc__.splitlines()[0]).parse_args(argv)
     print(json.dumps(run(a.scenario, a.variant, a.sets, a.out), default=float))
     return 0
 

@@ -299,12 +299,19 @@ def _report(path, summary, fast_front, ref_front, sp, below, points):
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def scenario_parser(description: str) -> argparse.ArgumentParser:
+    """The command line of a study of one scenario (this module's, the floor study's): the
+    scenario file, ``--variant``, ``--set KEY=VALUE`` (repeatable, into ``sets``), ``--out``."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("scenario")
     ap.add_argument("--variant")
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--out")
+    return ap
+
+
+def main(argv=None):
+    ap = scenario_parser(__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ref-repeats", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="a smaller grid of both codes")

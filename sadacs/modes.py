@@ -21,6 +21,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import blas, lapack
 
+from .memo import by_identity
 from .merge import Merged
 
 
@@ -60,23 +61,20 @@ def expected_rigid_count(merged: Merged, system) -> int:
     return len(_rigid_columns(merged, system, "unsprung"))
 
 
+_RIGID_COLUMNS: dict = {}
+
+
 def _rigid_columns(merged: Merged, system, remove: str) -> list[int]:
     """Columns of ``merged.rigid_basis`` that are removed: the 6 free-floating motions, then the
     free axes (all, or those without a spring in K); kept per system (a mode update asks each time)."""
-    memo = getattr(system, "_rigid_columns_memo", None)
-    if memo is None:
-        memo = {}
-        object.__setattr__(system, "_rigid_columns_memo", memo)     # a cache on the frozen system
-    key = (remove, bool(merged.springs))
-    cols = memo.get(key)
-    if cols is None:
+    def build():
         cols = list(range(6))
         for hd in system.hinges:
             for a in np.flatnonzero(hd.free):
                 if remove == "all" or not (merged.springs and hd.stiffness[a] > 0):
                     cols.append(6 + int(hd.free_index[a]))
-        memo[key] = cols
-    return list(cols)
+        return tuple(cols)
+    return list(by_identity(_RIGID_COLUMNS, (system,), build, (remove, bool(merged.springs))))
 
 
 def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: int | None = None,

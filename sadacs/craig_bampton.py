@@ -22,7 +22,6 @@ from collections import OrderedDict
 import contextlib
 import functools
 import hashlib
-import importlib.util
 import json
 import os
 import re
@@ -37,6 +36,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .jitcache import source_digest  # noqa: F401 (public here too: the caches' code versions)
 from .components import (FEComponent, RigidComponentModel, fit_operator,  # noqa: F401 (public here too)
                          mass_properties_from_rigid_mass, patch_dofs, patch_operator, rigid_mass_matrix,
                          rigid_modes, transport)
@@ -385,23 +385,6 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
 def default_cache_dir() -> Path:
     env = os.environ.get("SADACS_CACHE_DIR")
     return Path(env) if env else Path.home() / ".cache" / "sadacs"
-
-
-@functools.lru_cache(maxsize=None)
-def source_digest(modules: tuple[str, ...]) -> str:
-    """sha256 hex digest of the source files (bytes) of the named modules, in the given order.
-    Computed once per process per module tuple; the modules are located, not imported anew."""
-    h = hashlib.sha256()
-    for name in modules:
-        spec = importlib.util.find_spec(name)
-        origin = getattr(spec, "origin", None)
-        h.update(name.encode() + b"\0")
-        try:
-            h.update(Path(origin).read_bytes())
-        except (OSError, TypeError):    # no source file: the name alone (and the hand constant)
-            h.update(b"?")
-        h.update(b"\0")
-    return h.hexdigest()
 
 
 @functools.lru_cache(maxsize=None)

@@ -11,66 +11,50 @@ dependency sources is then stale for this one, whatever order the processes ran 
 """
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.util
 from pathlib import Path
 
 
-def sources_digest(paths) -> str:
-    """sha256 over the bytes of ``paths`` (in order; a missing file counts as empty)."""
+@functools.lru_cache(maxsize=None)
+def source_digest(modules: tuple[str, ...]) -> str:
+    """sha256 hex digest of the source files (bytes) of the named modules, in the given order.
+    Computed once per process per module tuple; the modules are located, not imported anew.
+    (Also the code version of the reduction and reference caches.)"""
     h = hashlib.sha256()
-    for p in paths:
+    for name in modules:
+        spec = importlib.util.find_spec(name)
+        origin = getattr(spec, "origin", None)
+        h.update(name.encode() + b"\0")
         try:
-            h.update(Path(p).read_bytes())
-        except OSError:
-            pass
+            h.update(Path(origin).read_bytes())
+        except (OSError, TypeError):    # no source file: the name alone (and the hand constant)
+            h.update(b"?")
         h.update(b"\0")
     return h.hexdigest()
 
 
-def stamp_dependencies(module_name: str, namespace: dict, deps) -> bool:
+def stamp_dependencies(module_name: str, namespace: dict, deps: tuple[str, ...]) -> bool:
     """Make the cached numba functions defined in ``module_name`` (found in ``namespace``, the
-    module's globals) depend on the sources ``deps``: their cache files' source stamp becomes
-    ``(numba's stamp, sha256 of deps)``, so entries saved with other dependency sources are not
-    loaded (and are overwritten). Returns True if any function was stamped. If numba's cache
-    internals are not as expected (another numba version), falls back on flushing the cache
-    indices when a stamp file beside the cache differs from the digest."""
-    caches = []
+    module's globals) depend on the modules ``deps`` (names): their cache files' source stamp
+    becomes ``(numba's stamp, source_digest(deps))``, so entries saved with other dependency
+    sources are not loaded (and are overwritten). Returns True if any function was stamped. A
+    function whose cache does not have numba's expected internals (another numba version) has
+    its caching disabled: compiled every run, never stale."""
+    digest = source_digest(tuple(deps))
+    stamped = False
     for obj in list(namespace.values()):
         cache = getattr(obj, "_cache", None)
         py = getattr(obj, "py_func", None)
         if cache is None or py is None or getattr(py, "__module__", None) != module_name:
             continue
-        caches.append(cache)
-    if not caches:
-        return False
-    digest = sources_digest(deps)
-    stamped = False
-    legacy = []
-    for cache in caches:
         cf = getattr(cache, "_cache_file", None)
-        if cf is not None and hasattr(cf, "_source_stamp"):
-            if not (isinstance(cf._source_stamp, tuple) and len(cf._source_stamp) == 2
-                    and cf._source_stamp[1] == digest and isinstance(cf._source_stamp[0], tuple)):
-                cf._source_stamp = (cf._source_stamp, digest)
-            stamped = True
-        elif hasattr(cache, "flush") and hasattr(cache, "cache_path"):
-            legacy.append(cache)
-    if legacy:
-        stamp = Path(legacy[0].cache_path) / f"{module_name.rsplit('.', 1)[-1]}.deps.sha256"
-        try:
-            fresh = stamp.read_text() == digest
-        except OSError:
-            fresh = False
-        if not fresh:
-            for cache in legacy:
-                try:
-                    cache.flush()
-                except OSError:
-                    pass
-            try:
-                stamp.parent.mkdir(parents=True, exist_ok=True)
-                stamp.write_text(digest)
-            except OSError:
-                pass
+        if cf is None or not hasattr(cf, "_source_stamp"):
+            cache.disable()
+            continue
+        stamp = cf._source_stamp
+        if not (isinstance(stamp, tuple) and len(stamp) == 2 and stamp[1] == digest and isinstance(stamp[0], tuple)):
+            cf._source_stamp = (stamp, digest)
         stamped = True
     return stamped

@@ -27,7 +27,6 @@ attitude, 4 body rate, 5 sensor elastic displacement, 6 sensor position, 7 senso
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -374,5 +373,4 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
 
 # the compiled loop compiles in the rigid kernels and SO(3) helpers: an edit of those alone
 # must recompile it (numba's cache checks this file only)
-_stamp_dependencies(__name__, globals(), [Path(__file__).parent / "rigid" / f
-                                         for f in ("kernels.py", "so3.py", "model.py")])
+_stamp_dependencies(__name__, globals(), ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model"))

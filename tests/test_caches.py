@@ -490,40 +490,40 @@ def test_cli_reference_honours_cache_dir(tmp_path, monkeypatch, capsys):
     assert not env.exists() and len(list((mine / "reference").glob("*.npz"))) == 1
 
 
-def test_a_compiled_function_depends_on_the_modules_it_compiles_in(tmp_path):
+def test_a_compiled_function_depends_on_the_modules_it_compiles_in(tmp_path, monkeypatch):
     """numba checks a cached function against its own file only; sadacs.jitcache puts a digest
     of the sources it compiles in (the loop: the rigid kernels) into its cache's source stamp, so
     an entry saved with other dependency sources is stale (whichever process saved it)."""
-    from sadacs.jitcache import sources_digest, stamp_dependencies
+    from sadacs.jitcache import source_digest, stamp_dependencies
 
     def dispatcher(module):
         py = type("F", (), {"__module__": module})
         cache_file = type("CacheFile", (), {"_source_stamp": (123.0, 456)})()
         return type("Dispatcher", (), {"_cache": type("Cache", (), {"_cache_file": cache_file})(), "py_func": py})()
 
-    mine, other = dispatcher("pkg.loop"), dispatcher("pkg.other")
-    dep = tmp_path / "kernels.py"
+    monkeypatch.syspath_prepend(str(tmp_path))
+    dep = tmp_path / "jitcache_dep_kernels.py"
     dep.write_text("A = 1\n")
+    mine, other = dispatcher("pkg.loop"), dispatcher("pkg.other")
     ns = {"run": mine, "imported": other}
-    assert stamp_dependencies("pkg.loop", ns, [dep]) is True
+    deps = ("jitcache_dep_kernels",)
+    assert stamp_dependencies("pkg.loop", ns, deps) is True
     one = mine._cache._cache_file._source_stamp
-    assert one == ((123.0, 456), sources_digest([dep]))
+    assert one == ((123.0, 456), source_digest(deps))
     assert other._cache._cache_file._source_stamp == (123.0, 456)          # only this module's
-    stamp_dependencies("pkg.loop", ns, [dep])                               # idempotent
+    stamp_dependencies("pkg.loop", ns, deps)                                # idempotent
     assert mine._cache._cache_file._source_stamp == one
     dep.write_text("A = 2\n")                                              # another process's view
+    source_digest.cache_clear()
     fresh = dispatcher("pkg.loop")
-    stamp_dependencies("pkg.loop", {"run": fresh}, [dep])
+    stamp_dependencies("pkg.loop", {"run": fresh}, deps)
     assert fresh._cache._cache_file._source_stamp != one
 
 
 def test_the_compiled_loop_and_kernels_depend_on_their_compiled_in_modules():
-    from pathlib import Path
-
     import sadacs.loop
     import sadacs.rigid.kernels
-    from sadacs.jitcache import sources_digest
-    rigid = Path(sadacs.rigid.kernels.__file__).parent
-    for fn, deps in ((sadacs.loop.run_samples, [rigid / f for f in ("kernels.py", "so3.py", "model.py")]),
-                     (sadacs.rigid.kernels._step_entry, [rigid / f for f in ("so3.py", "model.py")])):
-        assert fn._cache._cache_file._source_stamp[1] == sources_digest(deps)
+    from sadacs.jitcache import source_digest
+    for fn, deps in ((sadacs.loop.run_samples, ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model")),
+                     (sadacs.rigid.kernels._step_entry, ("sadacs.rigid.so3", "sadacs.rigid.model"))):
+        assert fn._cache._cache_file._source_stamp[1] == source_digest(deps)

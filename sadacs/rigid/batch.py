@@ -9,7 +9,6 @@ import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -499,4 +498,4 @@ def forward_dynamics_batch(tree, Q, V, TAU, F_EXT=None, n_threads=None) -> np.nd
 
 # compiled in: the packed model's column constants (numba's cache checks
 # this file only)
-_stamp_dependencies(__name__, globals(), [Path(__file__).parent / f for f in ("model.py",)])
+_stamp_dependencies(__name__, globals(), ("sadacs.rigid.model",))

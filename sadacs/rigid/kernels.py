@@ -3,7 +3,6 @@ momentum, forward kinematics, and the RKMK4 step (see :mod:`sadacs.rigid`)."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -715,4 +714,4 @@ def _integrate_free(I, F, q0, v0, h, n, W, Z, Q, V):
 
 # compiled in: the packed model's column constants and the SO(3) helpers (numba's cache checks
 # this file only)
-_stamp_dependencies(__name__, globals(), [Path(__file__).parent / f for f in ("so3.py", "model.py")])
+_stamp_dependencies(__name__, globals(), ("sadacs.rigid.so3", "sadacs.rigid.model"))

@@ -279,7 +279,7 @@ def _block_diagonal(comps, which: str) -> np.ndarray:
     return by_identity(_BLOCKS, (comps,), lambda: sla.block_diag(*[getattr(c, which) for c in comps]), which)
 
 
-def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):
+def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation"):
     """Carry the flexible state across a mode update through the component coordinates.
 
     The physical flexible motion ``z_b = L_b S eta`` of every body (its component coordinates,
@@ -288,36 +288,61 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None):
     omega_i'^2``, which keeps the strain energy it can represent), the velocity in the mass
     inner product (``v' = S'^T sum_b L_b'^T M_b zdot_b``, which keeps the kinetic energy).
     Both reduce to the identity when nothing moved. ``comps`` are the bodies' reduced
-    components. With the held input ``u`` (and the residual, eq 23, in both models) the carried
-    displacement is the total one, modal plus quasi-static ``X u``, less the new model's own
-    quasi-static part: ``z_b = L_b (S eta + X u) - L_b' X' u``, so the update keeps the
-    displacement the truncated modes held instead of dropping (or doubling) it. Returns
-    (eta_new, v_new, info): energies before/after and the mass-weighted relative projection
-    residuals of displacement and velocity."""
+    components; ``u`` the input held at the update.
+
+    ``carry = "deviation"`` (with ``u``): what is projected is the displacement's deviation from
+    the old model's quasi-static equilibrium under ``u`` (``eta - Omega^-2 Bm u``; the truncated
+    modes' share, eq 23's ``X u``, is quasi-static by construction), and the new model's own
+    equilibrium ``Omega'^-2 Bm' u`` is added back. Between updates a model's equilibrium is
+    that of its merge angles while the structure's moves with the angles; carrying the total
+    displacement (``carry = "total"``: ``z_b = L_b (S eta + X u) - L_b' X' u``) keeps the stale
+    equilibrium's error and releases it as vibration about the new one. Measured on
+    paper-chain4 (ci, 5 deg updates, against the converged reference): appendage-4 tip 0.067
+    -> 0.039 of its flexible excursion (0.046 at 0.25 deg), vibration after the loads 2.97 ->
+    1.29 x the reference's.
+
+    Returns (eta_new, v_new, info): energies before/after (with ``"deviation"`` also those of the
+    motion about the equilibrium, ``dynamic_energy_*``) and the projection residuals of
+    displacement and velocity: the mass-weighted norm of what the new retained modes cannot
+    represent of what is projected, over that of the flexible displacement (modal plus ``X u``)
+    or velocity before the update."""
+    if carry not in ("deviation", "total"):
+        raise ValueError(f"carry must be 'deviation' or 'total', got {carry!r}")
     # the component matrices block-diagonal and the body maps stacked: the sums over bodies
     # below are then single products (z = L x for all bodies at once)
     Mb = _block_diagonal(comps, "M")
     Kb = _block_diagonal(comps, "K")
     Lo, Ln = old.merged.L_stack, new.merged.L_stack
-
     quasi = u is not None and old.X is not None and new.X is not None
+    about_eq = carry == "deviation" and u is not None and old.r > 0
+    if about_eq:
+        eq_old = (old.Bm @ u) / np.maximum(old.omega ** 2, 1e-300)
+        eq_new = (new.Bm @ u) / np.maximum(new.omega ** 2, 1e-300)
 
-    def carry(q, W, stiffness):
-        x_old = old.S @ q
-        if stiffness and quasi:
-            z = Lo @ (x_old + old.X @ u) - Ln @ (new.X @ u)
+    def project(q, W, stiffness):
+        before = Lo @ (old.S @ q + old.X @ u) if (stiffness and quasi) else Lo @ (old.S @ q)
+        if stiffness and about_eq:
+            z = Lo @ (old.S @ (q - eq_old))
+        elif stiffness and quasi:
+            z = before - Ln @ (new.X @ u)
         else:
-            z = Lo @ x_old
+            z = before
         q_new = new.S.T @ (Ln.T @ (W @ z))
         if stiffness:
             q_new = q_new / np.maximum(new.omega ** 2, 1e-300)
         dz = z - Ln @ (new.S @ q_new)
-        num = float(z @ (Mb @ z))
+        if stiffness and about_eq:
+            q_new = q_new + eq_new
+        num = float(before @ (Mb @ before))
         rem = float(dz @ (Mb @ dz))
         return q_new, (np.sqrt(rem / num) if num > 0 else 0.0)
 
-    eta_n, res_x = carry(eta, Kb, True)
-    v_n, res_v = carry(v, Mb, False)
+    eta_n, res_x = project(eta, Kb, True)
+    v_n, res_v = project(v, Mb, False)
     info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
             "residual_disp": res_x, "residual_vel": res_v}
+    if about_eq:
+        # the energy of the motion about the equilibrium: what the projection keeps
+        info["dynamic_energy_before"] = old.energy(eta - eq_old, v)
+        info["dynamic_energy_after"] = new.energy(eta_n - eq_new, v_n)
     return eta_n, v_n, info

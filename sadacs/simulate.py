@@ -11,9 +11,18 @@ Sampled-data frame at ``solver.step`` (the control and output period):
    the FB modes are advanced exactly with a first-order hold of their modal force (exact for
    the held torques and for piecewise-linear loads). Steps are split at the breakpoints of the
    load profiles, so discontinuous profiles (bang-bang) cost no order;
-4. if a free gimbal angle moved more than ``update_threshold_deg`` since the last merge, the
-   system is merged again at the RB angles, its modes recomputed (or taken from the cache of
-   configurations already seen), and the flexible state carried across (flexible.map_state).
+4. if a free gimbal angle moved more than ``update_threshold_deg`` from the angles of the last
+   merge, the system is merged again, its modes recomputed (or taken from the cache of
+   configurations already seen), and the flexible state carried across (flexible.map_state:
+   the motion about the quasi-static equilibrium is projected, the equilibrium is the new
+   model's). The merge is **centred on the coming interval**: at the RB angles extrapolated
+   half an interval ahead along the gimbal rates (``update_ahead`` x the threshold for the
+   fastest axis, no further than the last interval's duration at today's rates), so that a
+   model is used on both sides of its angles and its first-order error changes sign within
+   the interval instead of growing from 0 to the threshold (``update_ahead = 0``: at the RB
+   angles, as the paper states it). Measured (``reports/update-study``): on paper-tree-slew
+   (ci), the worst column against a 0.1 deg run is 0.47 / 0.16 / 0.067 at 5 / 1 / 0.5 deg at
+   the RB angles and 0.085 / 0.039 / 0.016 centred, with half the updates.
 
 Gimbal springs and dampers split exactly as the linear model does. With ``x = R y + S eta``
 (R the rigid motions the RB integrates: 6 free-floating + every free axis; S the flexible modes,
@@ -202,13 +211,18 @@ class Simulator:
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
                  mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None,
-                 damping_model: str | None = None):
+                 damping_model: str | None = None, update_ahead: float = 1.0,
+                 update_carry: str = "deviation"):
         """``system``: a built system of this scenario (else built here). ``shared_modes``: a
         dict of flexible models by exact configuration, shared with other simulators of the same
         plant (same :func:`plant_key`: their FB at a configuration is identical), e.g. the points
         of a gain sweep, which all start at the same configuration. Exact keys, so a shared entry
         gives the FB this simulator would compute (the own cache, by rounded angles, is not
-        shared: it would make a run's result depend on what ran before it)."""
+        shared: it would make a run's result depend on what ran before it). ``update_ahead``: how
+        far ahead of the RB angles a mode update merges, in thresholds along the gimbal rates
+        (module docstring, item 4; 0: at the RB angles). ``update_carry``: what an update
+        projects (``flexible.map_state``'s ``carry``: "deviation" from the quasi-static
+        equilibrium, or the "total" displacement)."""
         t0 = time.perf_counter()
         self.sc = sc = scenario
         self.system = system or build_system(sc, cache_dir)
@@ -216,6 +230,12 @@ class Simulator:
         self.opts = sc.solver
         self.residual = sc.solver.residual if residual is None else residual
         self.updates_enabled = (sc.solver.mode_updates if mode_updates is None else mode_updates) and s.n_free > 0
+        if not (np.isfinite(update_ahead) and 0.0 <= update_ahead <= 1.0):
+            raise ValueError(f"update_ahead must be in [0, 1] (thresholds ahead of the RB angles), got {update_ahead!r}")
+        self.update_ahead = float(update_ahead)
+        if update_carry not in ("deviation", "total"):
+            raise ValueError(f"update_carry must be 'deviation' or 'total', got {update_carry!r}")
+        self.update_carry = update_carry
         self.retained_override = retained if retained is not None else sc.solver.retained_modes
         # the RB model is the system's: packed once per system (the points of a sweep share it),
         # each simulator with its own scratch
@@ -250,6 +270,7 @@ class Simulator:
                                                   float(sc.solver.modal_damping))
         self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
+        self._kept_modes: dict = {}        # (id(base model), retained count) -> (base, model)
         self.shared_modes = shared_modes
         self.fb: FlexibleModel | None = None
         if self.flexible:
@@ -277,8 +298,30 @@ class Simulator:
     def _output_map(self, merged) -> np.ndarray:
         return self.plant.outputs.output_map(self.system, merged)
 
-    def flexible_at(self, angles) -> FlexibleModel:
-        """FB at a configuration: merge + eigensolution + residual, cached by rounded angles."""
+    def flexible_at(self, angles, keep: int = 0) -> FlexibleModel:
+        """FB at a configuration: merge + eigensolution + residual, cached by rounded angles.
+
+        ``keep``: the least number of modes to retain (within those computed, up to 1.5 x the
+        cutoff). A mode update passes the count the run integrates: a retained mode whose
+        frequency drifts above ``cutoff_hz`` as the angles change stays retained, because
+        dropping it would drop its motion with it (paper-chain4, ci, 1 deg updates: a 24.9 Hz
+        mode rising past the 25 Hz cutoff took 2 % of the flexible energy, a velocity projection
+        residual of 0.38, at one update; the residual does not shrink with the threshold)."""
+        base = self._flexible_at(angles)
+        if keep <= base.r or base.r >= len(base.modes.omega):
+            return base
+        r = min(int(keep), len(base.modes.omega))
+        hit = self._kept_modes.get((id(base), r))
+        if hit is None or hit[0] is not base:
+            with _one_blas_thread():
+                fb = build_flexible(base.merged, base.modes, self._input_map(base.merged),
+                                    self._output_map(base.merged), self.opts.modal_damping, self.residual,
+                                    retained=r, axis_damping=self.c_axis, structural=self.structural_damping)
+            hit = (base, fb)
+            self._kept_modes[(id(base), r)] = hit
+        return hit[1]
+
+    def _flexible_at(self, angles) -> FlexibleModel:
         thr = np.radians(self.opts.update_threshold_deg)
         if not np.all(np.isfinite(angles)):
             raise RuntimeError(f"{self.sc.name}: non-finite gimbal angles at a mode update (the run diverged)")
@@ -432,27 +475,43 @@ class Simulator:
             return SimulationFailed(f"{sc.name}: the run stopped at t = {t:.6g} s ({where}): {cause}",
                                     float(t), where, cause, part)
 
-        def mode_update(k, free_now):
-            """After step k: re-merge at the RB angles, carry the flexible state across."""
+        t_last = [0.0]                        # when the last merge was (the first: at the start)
+
+        def mode_update(k, free_now, rates):
+            """After step k: re-merge at the RB angles ``free_now`` moved ``update_ahead`` half
+            intervals ahead along their ``rates`` (module docstring, item 4), carry the flexible
+            state across."""
             nonlocal fb, eta, etad, eta_n, etad_n, merge_free, w1_min
             dev = np.abs(free_now - merge_free)
+            t_now = float(times[k + 1])
+            at = free_now
+            w = float(np.abs(rates).max(initial=0.0))
+            if self.update_ahead > 0 and w > 0 and np.isfinite(w):
+                # the fastest axis moves `update_ahead` thresholds at today's rates, no further
+                # than the last interval's duration takes it (a motion slowing down to a stop
+                # is not extrapolated past where it stops by much)
+                tau = min(thr / w, t_now - t_last[0])
+                at = free_now + rates * (self.update_ahead * tau)
+            t_last[0] = t_now
             angles = s.initial_angles().copy()
             for i, (hh, a) in enumerate(s.free_axes):
-                angles[hh, a] = free_now[i]
-            new = self.flexible_at(angles)
+                angles[hh, a] = at[i]
+            new = self.flexible_at(angles, keep=fb.r)
             self.counters["mode_updates"] += 1
-            eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev)
+            eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev, carry=self.update_carry)
             i_max = int(np.argmax(dev))
             hh, a = s.free_axes[i_max]
-            info.update({"time": float(times[k + 1]), "hinge": s.hinges[hh].name, "axis": a + 1,
-                         "angle_change_deg": float(np.degrees(dev[i_max])), "free_angles": free_now.tolist()})
+            info.update({"time": t_now, "hinge": s.hinges[hh].name, "axis": a + 1,
+                         "angle_change_deg": float(np.degrees(dev[i_max])),
+                         "model_change_deg": float(np.degrees(np.abs(at - merge_free).max())),
+                         "free_angles": free_now.tolist(), "model_angles": np.asarray(at, float).tolist()})
             updates.append(info)
             fb = new
             if fb.r:
                 w1_min = min(w1_min, float(fb.omega[0]))
             eta, etad = eta_new, etad_new
             eta_n, etad_n = np.zeros(fb.r), np.zeros(fb.r)
-            merge_free = free_now.copy()
+            merge_free = np.array(at, float)
 
         k = 0
         while True:
@@ -482,7 +541,7 @@ class Simulator:
                     raise failed(kk, times[kk + 1], "state", "non-finite state (the run diverged). "
                                  + self._divergence_hint())
                 if code == _loop.UPDATE:
-                    mode_update(kk, q[7:].copy())
+                    mode_update(kk, q[7:].copy(), v[6:].copy())
                     k = kk + 1
                     continue
                 if kk >= N:
@@ -581,7 +640,7 @@ class Simulator:
             if bar is not None:
                 bar.update(1)
             if fb is not None and self.updates_enabled and np.abs(q[7:] - merge_free).max(initial=0.0) > thr:
-                mode_update(k, q[7:].copy())
+                mode_update(k, q[7:].copy(), v[6:].copy())
             k += 1
         if bar is not None:
             bar.close()

@@ -168,9 +168,11 @@ def test_90_degree_slew_mode_updates_keep_flexible_energy():
     res = simulate(slew_scene(), cache_dir=False)
     ang = res.column("hinge.shoulder.angle2")
     assert abs(ang[-1] - np.pi / 2) < 0.02
-    assert res.counters["mode_updates"] >= 15
+    # centred merges (the model half an interval ahead): an interval spans up to 2 thresholds
+    assert res.counters["mode_updates"] >= 8
     for u in res.updates:
-        assert abs(u["energy_after"] - u["energy_before"]) <= 1e-3 * u["energy_before"], u
+        # the motion about the quasi-static equilibrium is what an update carries
+        assert abs(u["dynamic_energy_after"] - u["dynamic_energy_before"]) <= 1e-3 * u["dynamic_energy_before"], u
         assert u["residual_disp"] < 0.05
 
 
@@ -262,13 +264,13 @@ def test_run_is_reentrant_with_per_run_counters():
     assert b.counters["eigensolutions"] <= a.counters["eigensolutions"]
 
 
-def test_mode_update_keeps_the_quasi_static_displacement():
-    """A state that is purely quasi-static (eta = 0, a held input u: the displacement is the
-    residual D u of eq 23) across a 5 deg mode update: carried with u, the outputs after the
-    update (Cm' eta' + D' u) stay closer to those before (D u) than when the residual is dropped
-    (eta' = 0, outputs D' u); with nothing moved the map is the identity. On paper-chain4 (ci) it
-    takes the appendage-4 tip error at the default 5 deg from 0.0755 to 0.0668 (0.0456 at 0.25
-    deg: the rest is the projection, issue #11)."""
+def test_total_carry_keeps_the_quasi_static_displacement():
+    """``carry = "total"``: a state that is purely quasi-static in the truncated modes (eta = 0,
+    a held input u: the displacement is the residual D u of eq 23) across a 5 deg mode update:
+    carried with u, the outputs after the update (Cm' eta' + D' u) stay closer to those before
+    (D u) than when the residual is dropped (eta' = 0, outputs D' u); with nothing moved the map
+    is the identity. (On paper-chain4 (ci) this took the appendage-4 tip error at 5 deg from
+    0.0755 to 0.0668; the default "deviation" carry, next test, to 0.039.)"""
     from sadacs.scenario import load_scenario
     from sadacs.simulate import Simulator
     sc = load_scenario("comparisons/scenarios/paper-chain4.toml", variant="ci")
@@ -283,10 +285,98 @@ def test_mode_update_keeps_the_quasi_static_displacement():
     u = rng.standard_normal(sim.n_in)
     z = np.zeros(old.r)
     before = old.D @ u
-    eta_n, _, _ = map_state(old, new, s.comps, z, z, u)
+    eta_n, _, _ = map_state(old, new, s.comps, z, z, u, carry="total")
     with_u = new.Cm @ eta_n + new.D @ u
     dropped = new.D @ u
     # measured 4.4e-7 against 6.7e-7 (the retained modes cannot hold all of the difference)
     assert np.linalg.norm(with_u - before) < 0.8 * np.linalg.norm(dropped - before)
-    same, _, _ = map_state(old, old, s.comps, z, z, u)
+    same, _, _ = map_state(old, old, s.comps, z, z, u, carry="total")
     assert np.allclose(same, 0.0, atol=1e-12 * max(1.0, np.abs(before).max()))
+
+
+def test_deviation_carry_takes_an_equilibrium_to_the_new_equilibrium():
+    """``carry = "deviation"`` (the default): a state at rest in the old model's quasi-static
+    equilibrium under the held input (eta = Omega^-2 Bm u, v = 0) becomes exactly the new model's
+    equilibrium after a 5 deg update (nothing is released as vibration), and any state, with any
+    input, maps to itself when nothing moved."""
+    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", variant="ci")
+    sim = Simulator(sc)
+    s = sim.system
+    a0 = s.initial_angles().copy()
+    a1 = a0.copy()
+    h, ax = s.free_axes[0]
+    a1[h, ax] += np.radians(5.0)
+    old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+    rng = np.random.default_rng(2)
+    u = rng.standard_normal(sim.n_in)
+    eq_old, eq_new = old.Bm @ u / old.omega ** 2, new.Bm @ u / new.omega ** 2
+    z = np.zeros(old.r)
+    eta_n, v_n, info = map_state(old, new, s.comps, eq_old, z, u)
+    np.testing.assert_allclose(eta_n, eq_new, rtol=0, atol=1e-12 * np.abs(eq_new).max())
+    assert np.all(v_n == 0) and info["dynamic_energy_after"] == 0.0
+    # the total carry would start the new model off its equilibrium: the case differs
+    tot, _, _ = map_state(old, new, s.comps, eq_old, z, u, carry="total")
+    assert np.abs(tot - eq_new).max() > 1e-3 * np.abs(eq_new).max()
+    eta, v = rng.standard_normal(old.r), rng.standard_normal(old.r)
+    e2, v2, _ = map_state(old, old, s.comps, eta, v, u)
+    np.testing.assert_allclose(e2, eta, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-10)
+
+
+def test_centred_merges_converge_faster_in_the_threshold():
+    """The update schemes against a 0.1 deg run of the same scheme family (paper-tree-slew, ci:
+    a 120 deg slew of one appendage, the others free): merged at the RB angles the error is
+    first order in the threshold; centred on the coming interval (``update_ahead = 1``, the
+    default) it is several times smaller at each threshold, with half the updates, and the
+    two schemes converge to the same answer. Measured (worst flex_nrms against the fine run):
+    at the RB angles 0.155 / 0.067 at 1 / 0.5 deg, centred 0.039 / 0.016."""
+    from comparisons.compare import early_window, rigid_response
+    from comparisons.metrics import compare_tables, headline, scene_size
+    path = "comparisons/scenarios/paper-tree-slew.toml"
+    sc0 = load_scenario(path, variant="ci")
+    rigid_df, system = rigid_response(sc0)
+    ew, size = early_window(sc0), scene_size(system)
+
+    def run(thr, ahead):
+        sc = load_scenario(path, [f"solver.update_threshold_deg={thr}"], variant="ci")
+        res = Simulator(sc, system=system, update_ahead=ahead).run(progress=False)
+        return res.to_frame(), res.counters["mode_updates"]
+
+    fine, _ = run(0.1, 0.0)
+    err = {}
+    for ahead in (0.0, 1.0):
+        for thr in (1.0, 0.5):
+            df, n = run(thr, ahead)
+            err[ahead, thr] = (headline(compare_tables(df, fine, ew, rigid_df=rigid_df, size=size))[0], n)
+    for thr in (1.0, 0.5):
+        assert err[1.0, thr][0] < 0.4 * err[0.0, thr][0], err
+        assert err[1.0, thr][1] < 0.7 * err[0.0, thr][1], err
+    # both converge: halving the threshold halves (at least) the error of each
+    assert err[0.0, 0.5][0] < 0.6 * err[0.0, 1.0][0] and err[1.0, 0.5][0] < 0.6 * err[1.0, 1.0][0], err
+
+
+def test_a_mode_rising_past_the_cutoff_stays_retained_across_updates():
+    """paper-chain4 (ci) at 1 deg updates: a 24.9 Hz system mode rises past the 25 Hz cutoff as
+    the shoulder moves. Dropping it at that update takes its motion with it (measured: velocity
+    projection residual 0.38, 2 % of the flexible energy, at one update, where every other update
+    leaves <= 0.07 at 1 deg); kept, the update's residual stays first order in the angle moved. The retained
+    count never falls during a run, and the run does reach a model whose last retained mode is
+    above the cutoff (the case this states)."""
+    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", ["solver.update_threshold_deg=1.0"],
+                       variant="ci")
+    sim = Simulator(sc)
+    seen = []
+    orig = sim.flexible_at
+
+    def spy(angles, keep=0):
+        fb = orig(angles, keep)
+        seen.append((keep, fb.r, float(fb.omega[fb.r - 1]) / (2 * np.pi)))
+        return fb
+    sim.flexible_at = spy
+    res = sim.run(progress=False)
+    assert res.counters["mode_updates"] >= 12
+    assert all(r >= keep for keep, r, _ in seen)
+    assert any(f > sc.solver.cutoff_hz for _, _, f in seen)
+    # per degree the model moved: measured <= 0.057 kept (0.12 at a 2.1 deg move); dropped: 0.23
+    worst = max(u["residual_vel"] / u["model_change_deg"] for u in res.updates)
+    assert worst < 0.09, worst

@@ -101,6 +101,46 @@ def _probe_lines(m: dict) -> list[str]:
             f"{a['eigh_ms']:.0f} / {b['eigh_ms']:.0f} ms.", ""]
 
 
+def _update_lines(line) -> list[str]:
+    """paper-chain4's mode-update targets (issue 11) at the file's threshold, from
+    ``reports/update-study/paper-chain4`` (``python -m comparisons.update_study``), and the
+    largest threshold of the study that meets each."""
+    import json
+
+    import pandas as pd
+    d = ROOT / "reports" / "update-study" / "paper-chain4"
+    if not (d / "summary.json").is_file():
+        return [line("paper-chain4 mode updates at the default setting (tip within 10 % of 0.25 deg, residual "
+                     "<= 1 %, vibration within 10 % of the reference)", "not measured", False,
+                     "`python -m comparisons.update_study` not run")]
+    s = json.loads((d / "summary.json").read_text())
+    df = pd.read_csv(d / "cases.csv")
+    if "scheme" in df:
+        df = df[df["scheme"] == "centred, deviation"].reset_index(drop=True)      # sadacs's own
+    at = df[np.isclose(df["threshold_deg"], s["file_threshold_deg"])]
+    if at.empty:
+        return [line("paper-chain4 mode updates at the default setting", "the file's threshold not in the study",
+                     False, "reports/update-study/paper-chain4")]
+    r = at.iloc[0]
+    fine = df["threshold_deg"].min()
+    how = f"reports/update-study/paper-chain4 ({s['variant'] or 'full'} size, {s['file_threshold_deg']:g} deg)"
+
+    def largest(ok):
+        good = df[df[ok]]["threshold_deg"]
+        return f"; met from {good.max():g} deg down" if len(good) and bool(df[df["threshold_deg"] <= good.max()][ok].all()) \
+            else ("; met at " + ", ".join(f"{x:g}" for x in good) + " deg" if len(good) else "; not met at any threshold studied")
+    return [
+        line(f"paper-chain4 at the default update setting: `{s['channel']}` within 10 % of its value at {fine:g} deg",
+             f"{r['channel_change']:.1%} off ({r['channel_error']:.4g} against {df.iloc[-1]['channel_error']:.4g})"
+             + largest("channel_ok"), bool(r["channel_ok"]), how),
+        line("paper-chain4 at the default update setting: per-update projection residual <= 1 %",
+             f"{r['residual_max']:.1%} (largest of {int(r['mode_updates'])} updates)" + largest("residual_ok"),
+             bool(r["residual_ok"]), how),
+        line("paper-chain4 at the default update setting: residual vibration after the loads within 10 % of the "
+             "reference's rms", f"{r['vibration_ratio']:.2f} x the reference's" + largest("vibration_ok"),
+             bool(r["vibration_ok"]), how)]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=1000)
@@ -149,6 +189,7 @@ def main(argv=None):
         line("1,000 gain variants of closed-loop-slew (ci) <= 1 min", f"{best_sweep:.0f} s "
              f"(1 process {s1 * scale:.0f} s, 2 workers {s2 * scale:.0f} s)", best_sweep <= 60,
              f"`sadacs sweep` over {args.points} kp values" + (", scaled to 1,000" if args.points != 1000 else "")),
+        *_update_lines(line),
         "", "Compiled against Python loop, per step (same run): " + ", ".join(
             f"{r['scenario']} {r['speedup_vs_python']:.0f}x" for r in rows.values()) + ".", "",
         "## Issue 12: run time against error", "",

@@ -84,7 +84,9 @@ def main(argv=None) -> int:
               "fitted exponents: `python -m comparisons.scale_laws`), `performance.md` (every speed target with its "
               "number, met or not: `python -m comparisons.performance`), `floor-study/<scenario>/` (the fast "
               "solver's error under scalings of the drive's amplitude and time scale and of its settings: where "
-              "the error floor comes from; `python -m comparisons.floor_study FILE`)."]
+              "the error floor comes from; `python -m comparisons.floor_study FILE`), `update-study/<scenario>/` "
+              "(both mode-update schemes over the update threshold, against the reference and against the finest "
+              "run: `python -m comparisons.update_study FILE`)."]
     (REPORTS / "README.md").write_text("\n".join(lines) + "\n")
     return 0
 

@@ -11,8 +11,8 @@ changes the JSON, hence the key.
 Code version (:func:`code_version`, once per process): a sha256 of the source files of
 ``REFERENCE_MODULES`` (the reference runner -- ``reference.exudyn_run`` and the modules it is
 split into: ``exudyn_settings``, ``exudyn_scene``, ``exudyn_probe``, ``exudyn_integrate`` -- and
-model, and the solver modules it takes its inputs from: scenario, system, loads, controllers,
-rotations, flexible's clamped damping),
+model, and every sadacs module it imports: the scenario, the plant, the simulator whose inputs,
+loads, controllers and sampling it uses),
 Exudyn's version and the reduction code version (:func:`sadacs.craig_bampton.reduction_code_version`: FE, component and
 reduction sources, numpy, scipy). An edit to any of these files invalidates every entry.
 
@@ -39,11 +39,21 @@ from sadacs.craig_bampton import (atomic_savez, canonical_json, default_cache_di
                                   key_digest, reduction_code_version, safe_name, source_digest,
                                   stored_key)
 
-#: modules whose source determines a reference result (hashed into :func:`code_version`)
-REFERENCE_MODULES = ("reference.exudyn_run", "reference.exudyn_model", "sadacs.scenario",
-                     "sadacs.system", "sadacs.loads", "sadacs.gimbal", "sadacs.rotations",
-                     "sadacs.simulate", "sadacs.flexible", "reference.exudyn_settings",
-                     "reference.exudyn_scene", "reference.exudyn_probe", "reference.exudyn_integrate")
+#: modules whose source determines a reference result (hashed into :func:`code_version`): the
+#: runner (``reference.exudyn_run`` and the modules it is split into) and every sadacs module in
+#: its import closure -- it takes the scene, the input layout, the load profiles, the controller
+#: laws and the sampling schedule from ``sadacs.simulate.Simulator`` and ``sadacs.plant``, so an
+#: edit of any of them may change a reference result (``sadacs.plant`` and the rigid package
+#: were missing here until December 21: a cached reference could outlive an edit of the load
+#: profiles). ``tests/test_caches.py`` checks that the closure is listed. The FE, component and
+#: reduction modules enter through :func:`sadacs.craig_bampton.reduction_code_version`.
+REFERENCE_MODULES = ("reference.exudyn_run", "reference.exudyn_model", "reference.exudyn_settings",
+                     "reference.exudyn_scene", "reference.exudyn_probe", "reference.exudyn_integrate",
+                     "reference.result_cache", "sadacs", "sadacs.scenario", "sadacs.system", "sadacs.loads",
+                     "sadacs.gimbal", "sadacs.rotations", "sadacs.simulate", "sadacs.plant", "sadacs.flexible",
+                     "sadacs.merge", "sadacs.modes", "sadacs.loop", "sadacs.memo", "sadacs.jitcache",
+                     "sadacs.rigid", "sadacs.rigid.api", "sadacs.rigid.kernels", "sadacs.rigid.model",
+                     "sadacs.rigid.so3")
 
 
 def cache_root(cache_dir=None, sub: str = "reference") -> Path | None:

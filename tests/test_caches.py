@@ -527,3 +527,21 @@ def test_the_compiled_loop_and_kernels_depend_on_their_compiled_in_modules():
     for fn, deps in ((sadacs.loop.run_samples, ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model")),
                      (sadacs.rigid.kernels._step_entry, ("sadacs.rigid.so3", "sadacs.rigid.model"))):
         assert fn._cache._cache_file._source_stamp[1] == source_digest(deps)
+
+
+def test_the_reference_code_version_covers_the_runners_import_closure():
+    """Every sadacs or reference module the reference runner imports (in a fresh interpreter, so
+    nothing else was loaded before) is hashed into the reference results' code version
+    (``REFERENCE_MODULES``) or the reductions' (``REDUCTION_MODULES``): an edit of any module the
+    reference takes its inputs from invalidates its cached results. (sadacs.plant, the load
+    profiles and input layout, was not hashed until this test was written.)"""
+    import subprocess
+    import sys
+    code = ("import sys, reference.exudyn_run\n"
+            "print('\\n'.join(sorted(m for m, v in sys.modules.items() if m.split('.')[0] in "
+            "('sadacs', 'reference') and getattr(v, '__file__', None))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    closure = set(out.stdout.split())
+    assert "sadacs.plant" in closure and "reference.exudyn_scene" in closure     # the probe works
+    hashed = set(rcache.REFERENCE_MODULES) | set(cb.REDUCTION_MODULES) | {"reference"}
+    assert closure <= hashed, sorted(closure - hashed)

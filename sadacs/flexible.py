@@ -297,9 +297,10 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     that of its merge angles while the structure's moves with the angles; carrying the total
     displacement (``carry = "total"``: ``z_b = L_b (S eta + X u) - L_b' X' u``) keeps the stale
     equilibrium's error and releases it as vibration about the new one. Measured on
-    paper-chain4 (ci, 5 deg updates, against the converged reference): appendage-4 tip 0.067
-    -> 0.039 of its flexible excursion (0.046 at 0.25 deg), vibration after the loads 2.97 ->
-    1.29 x the reference's.
+    paper-chain4 (ci, 5 deg updates merged at the rigid angles, against the converged
+    reference): appendage-4 tip 0.067 -> 0.039 of its flexible excursion (0.046 at 0.25 deg),
+    vibration after the loads 2.97 -> 1.29 x the reference's (``reports/update-study``: the
+    centred merges of ``sadacs.simulate`` beside it).
 
     Returns (eta_new, v_new, info): energies before/after (with ``"deviation"`` also those of the
     motion about the equilibrium, ``dynamic_energy_*``) and the projection residuals of

@@ -279,6 +279,9 @@ def _block_diagonal(comps, which: str) -> np.ndarray:
     return by_identity(_BLOCKS, (comps,), lambda: sla.block_diag(*[getattr(c, which) for c in comps]), which)
 
 
+_MASS_FACTORS: dict = {}         # Cholesky factors of merged mass matrices, per merged model
+
+
 def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation"):
     """Carry the flexible state across a mode update through the component coordinates.
 
@@ -304,9 +307,13 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
 
     Returns (eta_new, v_new, info): energies before/after (with ``"deviation"`` also those of the
     motion about the equilibrium, ``dynamic_energy_*``) and the projection residuals of
-    displacement and velocity: the mass-weighted norm of what the new retained modes cannot
-    represent of what is projected, over that of the flexible displacement (modal plus ``X u``)
-    or velocity before the update."""
+    displacement and velocity (``residual_disp``, ``residual_vel``): the mass-weighted norm of
+    what the new retained modes cannot represent of what is projected, over that of the
+    flexible displacement (modal plus ``X u``) or velocity before the update. Part of it lies
+    along the new configuration's rigid motions, which flexible modes may not carry (they are
+    mass-orthogonal to them: no momentum; the rigid solver's motion is the system's); the rest,
+    ``residual_*_flexible``, is what the truncation loses (along the truncated modes, or outside
+    what the new merge can represent)."""
     if carry not in ("deviation", "total"):
         raise ValueError(f"carry must be 'deviation' or 'total', got {carry!r}")
     # the component matrices block-diagonal and the body maps stacked: the sums over bodies
@@ -336,12 +343,32 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
             q_new = q_new + eq_new
         num = float(before @ (Mb @ before))
         rem = float(dz @ (Mb @ dz))
-        return q_new, (np.sqrt(rem / num) if num > 0 else 0.0)
+        if num <= 0:
+            return q_new, 0.0, 0.0
+        # what of dz lies along the new configuration's rigid motions: the flexible modes are
+        # mass-orthogonal to them (they carry no momentum), so no carry can keep that part; what
+        # lies outside the merged coordinates' range or along the truncated modes is lost by the
+        # truncation. x = argmin |dz - Ln x|_Mb solves M' x = Ln^T Mb dz (M' = Ln^T Mb Ln); its
+        # part off the rigid motions has the coordinates Z^T M' x (Z: the M'-orthonormal
+        # complement), of which S'^T M' x along the retained modes (zero for the velocity, the
+        # mass-weighted projection; not for the displacement, stiffness-weighted)
+        x = sla.cho_solve(m_chol(), Ln.T @ (Mb @ dz))
+        off = Ln @ x
+        outside = float((dz - off) @ (Mb @ (dz - off)))
+        Mx = new.merged.M @ x
+        y = new.modes.Z.T @ Mx
+        c = new.S.T @ Mx
+        flexible_part = float(y @ y) - float(c @ c)
+        return q_new, np.sqrt(rem / num), np.sqrt(max(outside + flexible_part, 0.0) / num)
 
-    eta_n, res_x = project(eta, Kb, True)
-    v_n, res_v = project(v, Mb, False)
+    def m_chol():
+        return by_identity(_MASS_FACTORS, (new.merged,), lambda: sla.cho_factor(new.merged.M))
+
+    eta_n, res_x, flex_x = project(eta, Kb, True)
+    v_n, res_v, flex_v = project(v, Mb, False)
     info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
-            "residual_disp": res_x, "residual_vel": res_v}
+            "residual_disp": res_x, "residual_vel": res_v,
+            "residual_disp_flexible": flex_x, "residual_vel_flexible": flex_v}
     if about_eq:
         # the energy of the motion about the equilibrium: what the projection keeps
         info["dynamic_energy_before"] = old.energy(eta - eq_old, v)

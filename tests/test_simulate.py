@@ -380,3 +380,31 @@ def test_a_mode_rising_past_the_cutoff_stays_retained_across_updates():
     # per degree the model moved: measured <= 0.057 kept (0.12 at a 2.1 deg move); dropped: 0.23
     worst = max(u["residual_vel"] / u["model_change_deg"] for u in res.updates)
     assert worst < 0.09, worst
+
+
+def test_projection_residual_split_off_the_rigid_motions():
+    """An update's projection residual (what the new retained modes do not represent) splits
+    mass-orthogonally into a part along the new configuration's rigid motions, which flexible
+    modes may not carry, and the rest, ``residual_*_flexible`` (along the truncated modes, or
+    outside what the new merge represents): that rest is never larger than the whole, both
+    vanish when nothing moved, and retaining every mode removes the truncated-mode share
+    (paper-chain4, ci, a 5 deg move: displacement 0.041 with 6 modes, 0.008 with all 52)."""
+    out = {}
+    for extra in ([], ["solver.retained_modes=52"]):
+        sc = load_scenario("comparisons/scenarios/paper-chain4.toml", extra, variant="ci")
+        sim = Simulator(sc)
+        s = sim.system
+        a0 = s.initial_angles().copy()
+        a1 = a0.copy()
+        h, ax = s.free_axes[0]
+        a1[h, ax] += np.radians(5.0)
+        old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+        rng = np.random.default_rng(3)
+        eta, v, u = rng.standard_normal(old.r), rng.standard_normal(old.r), rng.standard_normal(sim.n_in)
+        _, _, moved = map_state(old, new, s.comps, eta, v, u)
+        _, _, still = map_state(old, old, s.comps, eta, v, u)
+        for q in ("disp", "vel"):
+            assert 0.0 <= moved[f"residual_{q}_flexible"] <= moved[f"residual_{q}"] + 1e-15
+            assert still[f"residual_{q}"] < 1e-10 and still[f"residual_{q}_flexible"] < 1e-10
+        out[old.r] = moved
+    assert out[52]["residual_disp_flexible"] < 0.3 * out[6]["residual_disp_flexible"], out

@@ -136,6 +136,8 @@ def _update_lines(line) -> list[str]:
         line("paper-chain4 at the default update setting: per-update projection residual <= 1 %",
              f"{r['residual_max']:.1%} (largest of {int(r['mode_updates'])} updates)" + largest("residual_ok"),
              bool(r["residual_ok"]), how),
+        *([f"| (the same residual off the new configuration's rigid motions, which no flexible mode may carry) | "
+           f"{r['residual_flexible_max']:.1%} | reading | {how} |"] if "residual_flexible_max" in r else []),
         line("paper-chain4 at the default update setting: residual vibration after the loads within 10 % of the "
              "reference's rms", f"{r['vibration_ratio']:.2f} x the reference's" + largest("vibration_ok"),
              bool(r["vibration_ok"]), how)]

@@ -14,7 +14,9 @@ h/4 from ``reference.step``: ``comparisons.convergence.refine``, its error bar i
 * ``channel error``: ``flex_nrms`` of ``--channel`` (default: the column whose error moves most
   between the cases), its change from the finest case's;
 * ``headline``: the worst ``flex_nrms`` over the columns with flexible signal;
-* ``residual``: the largest per-update projection residual (displacement or velocity);
+* ``residual``: the largest per-update projection residual (displacement or velocity), and of
+  it the part off the new configuration's rigid motions (``residual_*_flexible``: what the
+  truncation loses; the rigid part no flexible mode may carry);
 * ``vibration ratio``: the rms of the channel's flexible part (minus the rigid-only response)
   after the drive ends (the last load profile's or slew's end), over the truth's.
 
@@ -85,6 +87,8 @@ def run_case(sc, truth, rigid_df, ew, size, t_drive, scheme="centred, deviation"
             "headline": err, "headline_column": col,
             "residual_disp_max": max(rd, default=0.0), "residual_vel_max": max(rv, default=0.0),
             "residual_median": float(np.median(np.maximum(rd, rv))) if ups else 0.0, "wall_s": wall,
+            "residual_flexible_max": max((max(u.get("residual_disp_flexible", np.nan),
+                                              u.get("residual_vel_flexible", np.nan)) for u in ups), default=0.0),
             "by_column": {r["column"]: float(r["flex_nrms"]) for r in rows
                           if r.get("flex_signal") and np.isfinite(r["flex_nrms"])},
             "fast": fast}
@@ -165,14 +169,17 @@ def write_report(out: Path, s: dict, df) -> None:
              "quasi-static equilibrium carried; `sadacs.simulate`, item 4) and **at the rigid angles, total** "
              "(the paper's plain form, the previous sadacs: the merge at the rigid angles, the total "
              "displacement carried).", "",
+             "`off rigid`: the largest residual's part off the new configuration's rigid motions (along the "
+             "truncated modes, or outside what the new merge represents; `sadacs.flexible.map_state`).", "",
              "| scheme | threshold deg | updates | channel error | change from finest | vibration / truth | max residual "
-             "(disp, vel) | median residual | self error | headline | headline column | wall s | channel | vibration | "
-             "residual |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "(disp, vel) | off rigid | median residual | self error | headline | headline column | wall s | channel | "
+             "vibration | residual |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in df.iterrows():
         lines.append(f"| {r['scheme']} | {r['threshold_deg']:g} | {r['mode_updates']} | {r['channel_error']:.4g} | "
                      f"{r['channel_change']:.1%} | {r['vibration_ratio']:.3f} | {r['residual_max']:.3g} "
-                     f"({r['residual_disp_max']:.3g}, {r['residual_vel_max']:.3g}) | {r['residual_median']:.3g} | "
+                     f"({r['residual_disp_max']:.3g}, {r['residual_vel_max']:.3g}) | {r['residual_flexible_max']:.3g} | "
+                     f"{r['residual_median']:.3g} | "
                      f"{r['self_error']:.3g} | "
                      f"{r['headline']:.4g} | `{r['headline_column']}` | {r['wall_s']:.3f} | "
                      f"{yn(r['channel_ok'])} | {yn(r['vibration_ok'])} | {yn(r['residual_ok'])} |")

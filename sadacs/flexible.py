@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack
 
 from .memo import by_identity
 from .merge import Merged
@@ -352,7 +353,7 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         # part off the rigid motions has the coordinates Z^T M' x (Z: the M'-orthonormal
         # complement), of which S'^T M' x along the retained modes (zero for the velocity, the
         # mass-weighted projection; not for the displacement, stiffness-weighted)
-        x = sla.cho_solve(m_chol(), Ln.T @ (Mb @ dz))
+        x, _ = lapack.dpotrs(m_chol(), Ln.T @ (Mb @ dz))
         off = Ln @ x
         outside = float((dz - off) @ (Mb @ (dz - off)))
         Mx = new.merged.M @ x
@@ -362,7 +363,14 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         return q_new, np.sqrt(rem / num), np.sqrt(max(outside + flexible_part, 0.0) / num)
 
     def m_chol():
-        return by_identity(_MASS_FACTORS, (new.merged,), lambda: sla.cho_factor(new.merged.M))
+        # (LAPACK directly: scipy's cho_factor checks cost 10x the factorisation of these small
+        # matrices, 0.24 ms at paper-tree-slew's 64 coordinates)
+        def factor():
+            c, info = lapack.dpotrf(new.merged.M, lower=0, clean=1)
+            if info != 0:
+                raise ValueError("the merged mass matrix is not positive definite")
+            return c
+        return by_identity(_MASS_FACTORS, (new.merged,), factor)
 
     eta_n, res_x, flex_x = project(eta, Kb, True)
     v_n, res_v, flex_v = project(v, Mb, False)

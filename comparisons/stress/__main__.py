@@ -10,7 +10,7 @@ of its numerics or of its method and records what held and what broke, with the 
   and of a passive sprung gimbal (total energy through the RB/FB split);
 * ``lock``: a PD slew of a 3-free-axis gimbal into gimbal lock;
 * ``twins``: twin symmetric appendages (repeated frequencies) slewed through many mode updates:
-  the update log's flexible energy before/after each update;
+  the update log's flexible energy before/after each update, against the run's largest;
 * ``stiff``: a 1e9 N m/rad gimbal spring (beyond the RB step; with rigid_substeps);
 * ``scale``: the hub-plate scene scaled to 10 mm and 100 m: frequencies x length must be
   invariant (geometric similarity, E and rho fixed), runs finite;
@@ -210,18 +210,27 @@ def case_twins(full: bool):
     if fail is not None:
         return [{"case": "twins", "what": "twin appendages", "sadacs": "stopped", "reference": "-", "numbers": fail.cause}]
     ups = res.updates
-    jumps = [abs(u.get("energy_after", 0.0) - u.get("energy_before", 0.0)) / max(u.get("energy_before", 0.0), 1e-300)
-             for u in ups if "energy_before" in u]
-    resid = [u.get("residual_disp", float("nan")) for u in ups]
+    # an update's energy jump and residual measured against the run's largest flexible energy and
+    # motion: relative to the motion at that update they read large where that motion is tiny
+    # (the first version of this case reported a 5.8 % "jump" that was 1e-5 of the run's energy)
+    eb = np.array([u["energy_before"] for u in ups]) if ups else np.zeros(0)
+    ea = np.array([u["energy_after"] for u in ups]) if ups else np.zeros(0)
+    e_max = float(eb.max(initial=0.0))
+    jump = np.abs(ea - eb) / max(e_max, 1e-300)
+    rel = np.abs(ea - eb) / np.maximum(eb, 1e-300)
+    big = eb >= 0.01 * e_max                       # updates carrying at least 1 % of the largest energy
+    resid = [max(u["residual_disp"], u["residual_vel"]) for u, b in zip(ups, big) if b]
     df = res.to_frame()
     sym = float(np.max(np.abs(df["sensor.a.tip.disp.z"] + df["sensor.b.tip.disp.z"]))) / max(
         float(np.max(np.abs(df["sensor.a.tip.disp.z"]))), 1e-300)
+    held = not ups or (float(jump.sum()) < 0.05 and float(jump.max()) < 0.01)
     return [{"case": "twins", "what": f"twin plates (repeated modes) through {len(ups)} mode updates",
-             "sadacs": "held" if (not jumps or max(jumps) < 0.05) else "energy jumps",
+             "sadacs": "held" if held else "energy jumps",
              "reference": "not run",
-             "numbers": f"max flexible-energy jump {max(jumps) if jumps else 0:.2e}, max projection residual "
-                        f"{np.nanmax(resid) if resid else 0:.2e}, tip symmetry defect {sym:.1e}; update keys "
-                        f"{sorted(ups[0]) if ups else []}"}]
+             "numbers": f"largest energy jump {jump.max(initial=0.0):.1e} and all jumps {jump.sum():.1e} of the largest "
+                        f"flexible energy (largest relative to its own update {rel.max(initial=0.0):.1e}); largest "
+                        f"projection residual {max(resid, default=0.0):.2e} over the updates carrying >= 1 % of it; "
+                        f"tip symmetry defect {sym:.1e}"}]
 
 
 def case_stiff(full: bool):

@@ -280,7 +280,22 @@ def _block_diagonal(comps, which: str) -> np.ndarray:
     return by_identity(_BLOCKS, (comps,), lambda: sla.block_diag(*[getattr(c, which) for c in comps]), which)
 
 
+#: what a mode update may carry (``map_state``'s ``carry``)
+CARRY_MODES = ("deviation", "total")
+
 _MASS_FACTORS: dict = {}         # Cholesky factors of merged mass matrices, per merged model
+
+
+def _mass_factor(merged: Merged) -> np.ndarray:
+    """Upper Cholesky factor of ``merged.M``, once per merged model. (LAPACK directly: scipy's
+    cho_factor checks cost 10x the factorisation of these small matrices, 0.24 ms at
+    paper-tree-slew's 64 coordinates.)"""
+    def factor():
+        c, info = lapack.dpotrf(merged.M, lower=0, clean=1)
+        if info != 0:
+            raise ValueError("the merged mass matrix is not positive definite")
+        return c
+    return by_identity(_MASS_FACTORS, (merged,), factor)
 
 
 def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation"):
@@ -315,8 +330,8 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     mass-orthogonal to them: no momentum; the rigid solver's motion is the system's); the rest,
     ``residual_*_flexible``, is what the truncation loses (along the truncated modes, or outside
     what the new merge can represent)."""
-    if carry not in ("deviation", "total"):
-        raise ValueError(f"carry must be 'deviation' or 'total', got {carry!r}")
+    if carry not in CARRY_MODES:
+        raise ValueError(f"carry must be one of {CARRY_MODES}, got {carry!r}")
     # the component matrices block-diagonal and the body maps stacked: the sums over bodies
     # below are then single products (z = L x for all bodies at once)
     Mb = _block_diagonal(comps, "M")
@@ -353,7 +368,7 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         # part off the rigid motions has the coordinates Z^T M' x (Z: the M'-orthonormal
         # complement), of which S'^T M' x along the retained modes (zero for the velocity, the
         # mass-weighted projection; not for the displacement, stiffness-weighted)
-        x, _ = lapack.dpotrs(m_chol(), Ln.T @ (Mb @ dz))
+        x, _ = lapack.dpotrs(_mass_factor(new.merged), Ln.T @ (Mb @ dz))
         off = Ln @ x
         outside = float((dz - off) @ (Mb @ (dz - off)))
         Mx = new.merged.M @ x
@@ -361,16 +376,6 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         c = new.S.T @ Mx
         flexible_part = float(y @ y) - float(c @ c)
         return q_new, np.sqrt(rem / num), np.sqrt(max(outside + flexible_part, 0.0) / num)
-
-    def m_chol():
-        # (LAPACK directly: scipy's cho_factor checks cost 10x the factorisation of these small
-        # matrices, 0.24 ms at paper-tree-slew's 64 coordinates)
-        def factor():
-            c, info = lapack.dpotrf(new.merged.M, lower=0, clean=1)
-            if info != 0:
-                raise ValueError("the merged mass matrix is not positive definite")
-            return c
-        return by_identity(_MASS_FACTORS, (new.merged,), factor)
 
     eta_n, res_x, flex_x = project(eta, Kb, True)
     v_n, res_v, flex_v = project(v, Mb, False)

@@ -50,7 +50,7 @@ import numpy as np
 from . import loop as _loop
 from . import rigid as rb
 from .rigid.so3 import quat_of, rotvec_of_composition
-from .flexible import FlexibleModel, build_flexible, component_damping, map_state, step_modal
+from .flexible import CARRY_MODES, FlexibleModel, build_flexible, component_damping, map_state, step_modal
 from .memo import by_identity
 from .loads import command_value
 from .merge import merge
@@ -233,8 +233,8 @@ class Simulator:
         if not (np.isfinite(update_ahead) and 0.0 <= update_ahead <= 1.0):
             raise ValueError(f"update_ahead must be in [0, 1] (thresholds ahead of the RB angles), got {update_ahead!r}")
         self.update_ahead = float(update_ahead)
-        if update_carry not in ("deviation", "total"):
-            raise ValueError(f"update_carry must be 'deviation' or 'total', got {update_carry!r}")
+        if update_carry not in CARRY_MODES:
+            raise ValueError(f"update_carry must be one of {CARRY_MODES}, got {update_carry!r}")
         self.update_carry = update_carry
         self.retained_override = retained if retained is not None else sc.solver.retained_modes
         # the RB model is the system's: packed once per system (the points of a sweep share it),
@@ -270,7 +270,7 @@ class Simulator:
                                                   float(sc.solver.modal_damping))
         self.flexible = s.flexible and flexible and sc.solver.flexible
         self.mode_cache: dict = {}
-        self._kept_modes: dict = {}        # (id(base model), retained count) -> (base, model)
+        self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
         self.fb: FlexibleModel | None = None
         if self.flexible:
@@ -311,15 +311,13 @@ class Simulator:
         if keep <= base.r or base.r >= len(base.modes.omega):
             return base
         r = min(int(keep), len(base.modes.omega))
-        hit = self._kept_modes.get((id(base), r))
-        if hit is None or hit[0] is not base:
+
+        def build():
             with _one_blas_thread():
-                fb = build_flexible(base.merged, base.modes, self._input_map(base.merged),
-                                    self._output_map(base.merged), self.opts.modal_damping, self.residual,
-                                    retained=r, axis_damping=self.c_axis, structural=self.structural_damping)
-            hit = (base, fb)
-            self._kept_modes[(id(base), r)] = hit
-        return hit[1]
+                return build_flexible(base.merged, base.modes, self._input_map(base.merged),
+                                      self._output_map(base.merged), self.opts.modal_damping, self.residual,
+                                      retained=r, axis_damping=self.c_axis, structural=self.structural_damping)
+        return by_identity(self._kept_modes, (base,), build, r)
 
     def _flexible_at(self, angles) -> FlexibleModel:
         thr = np.radians(self.opts.update_threshold_deg)

@@ -73,9 +73,10 @@ SCHEMES = {"centred, deviation": {"update_ahead": 1.0, "update_carry": "deviatio
            "at the rigid angles, total": {"update_ahead": 0.0, "update_carry": "total"}}
 
 
-def run_case(sc, truth, rigid_df, ew, size, t_drive, scheme="centred, deviation") -> dict:
+def run_case(sc, truth, rigid_df, ew, size, scheme="centred, deviation", system=None) -> dict:
+    """One fast run (``system``: the scene's built system, shared by the cases) against the truth."""
     t0 = time.perf_counter()
-    res = Simulator(sc, **SCHEMES[scheme]).run(progress=False)
+    res = Simulator(sc, system=system, **SCHEMES[scheme]).run(progress=False)
     wall = time.perf_counter() - t0
     fast = res.to_frame()
     rows = compare_tables(fast, truth, ew, rigid_df=rigid_df, size=size)
@@ -110,7 +111,7 @@ def run(path, variant=None, overrides=(), out=None, channel=None, thresholds=THR
         for thr in sorted(set(float(x) for x in thresholds), reverse=True):
             progress(f"fast solver ({scheme}) at update_threshold_deg = {thr:g}")
             sc_t = load_scenario(path, list(overrides) + [f"solver.update_threshold_deg={thr!r}"], variant)
-            cases.append(run_case(sc_t, truth, rigid_df, ew, size, t_drive, scheme))
+            cases.append(run_case(sc_t, truth, rigid_df, ew, size, scheme, system))
     # the channel's own reference: sadacs's scheme at the finest threshold
     finest = cases[len(cases) // len(SCHEMES) - 1]
     if channel is None:
@@ -142,7 +143,7 @@ def run(path, variant=None, overrides=(), out=None, channel=None, thresholds=THR
     out.mkdir(parents=True, exist_ok=True)
     df.to_csv(out / "cases.csv", index=False)
     summary = {"scenario": sc.name, "variant": variant, "channel": channel, "drive_end_s": t_drive,
-               "file_threshold_deg": float(load_scenario(path, list(overrides), variant).solver.update_threshold_deg),
+               "file_threshold_deg": float(sc.solver.update_threshold_deg),
                "truth_step": ref.steps[-1], "truth_error_bar": ref.ref_error,
                "truth_error_bar_channel": float(np.ravel(ref.est.get(channel, math.nan))[0]),
                "truth_vibration_rms": vib_truth, "wall_s": time.perf_counter() - t_start}

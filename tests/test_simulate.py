@@ -264,6 +264,19 @@ def test_run_is_reentrant_with_per_run_counters():
     assert b.counters["eigensolutions"] <= a.counters["eigensolutions"]
 
 
+def chain4_update(extra=(), degrees=5.0):
+    """paper-chain4 (ci): its simulator, the system, and the flexible models at the initial angles
+    and with the first free axis moved by ``degrees`` (a mode update's old and new models)."""
+    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", list(extra), variant="ci")
+    sim = Simulator(sc)
+    s = sim.system
+    a0 = s.initial_angles().copy()
+    a1 = a0.copy()
+    h, ax = s.free_axes[0]
+    a1[h, ax] += np.radians(degrees)
+    return sim, s, sim.flexible_at(a0), sim.flexible_at(a1)
+
+
 def test_total_carry_keeps_the_quasi_static_displacement():
     """``carry = "total"``: a state that is purely quasi-static in the truncated modes (eta = 0,
     a held input u: the displacement is the residual D u of eq 23) across a 5 deg mode update:
@@ -271,16 +284,7 @@ def test_total_carry_keeps_the_quasi_static_displacement():
     (D u) than when the residual is dropped (eta' = 0, outputs D' u); with nothing moved the map
     is the identity. (On paper-chain4 (ci) this took the appendage-4 tip error at 5 deg from
     0.0755 to 0.0668; the default "deviation" carry, next test, to 0.039.)"""
-    from sadacs.scenario import load_scenario
-    from sadacs.simulate import Simulator
-    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", variant="ci")
-    sim = Simulator(sc)
-    s = sim.system
-    a0 = s.initial_angles().copy()
-    a1 = a0.copy()
-    h, ax = s.free_axes[0]
-    a1[h, ax] += np.radians(5.0)
-    old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+    sim, s, old, new = chain4_update()
     rng = np.random.default_rng(1)
     u = rng.standard_normal(sim.n_in)
     z = np.zeros(old.r)
@@ -299,14 +303,7 @@ def test_deviation_carry_takes_an_equilibrium_to_the_new_equilibrium():
     equilibrium under the held input (eta = Omega^-2 Bm u, v = 0) becomes exactly the new model's
     equilibrium after a 5 deg update (nothing is released as vibration), and any state, with any
     input, maps to itself when nothing moved."""
-    sc = load_scenario("comparisons/scenarios/paper-chain4.toml", variant="ci")
-    sim = Simulator(sc)
-    s = sim.system
-    a0 = s.initial_angles().copy()
-    a1 = a0.copy()
-    h, ax = s.free_axes[0]
-    a1[h, ax] += np.radians(5.0)
-    old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+    sim, s, old, new = chain4_update()
     rng = np.random.default_rng(2)
     u = rng.standard_normal(sim.n_in)
     eq_old, eq_new = old.Bm @ u / old.omega ** 2, new.Bm @ u / new.omega ** 2
@@ -391,14 +388,7 @@ def test_projection_residual_split_off_the_rigid_motions():
     (paper-chain4, ci, a 5 deg move: displacement 0.041 with 6 modes, 0.008 with all 52)."""
     out = {}
     for extra in ([], ["solver.retained_modes=52"]):
-        sc = load_scenario("comparisons/scenarios/paper-chain4.toml", extra, variant="ci")
-        sim = Simulator(sc)
-        s = sim.system
-        a0 = s.initial_angles().copy()
-        a1 = a0.copy()
-        h, ax = s.free_axes[0]
-        a1[h, ax] += np.radians(5.0)
-        old, new = sim.flexible_at(a0), sim.flexible_at(a1)
+        sim, s, old, new = chain4_update(extra)
         rng = np.random.default_rng(3)
         eta, v, u = rng.standard_normal(old.r), rng.standard_normal(old.r), rng.standard_normal(sim.n_in)
         _, _, moved = map_state(old, new, s.comps, eta, v, u)

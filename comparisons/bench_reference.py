@@ -35,9 +35,9 @@ LIB = Path(__file__).resolve().parent / "scenarios"
 
 def _run(sc, step, n_modes=None, repeats=1):
     from reference import exudyn_run as er
-    from sadacs.simulate import Simulator
+    from sadacs.scene import Scene
 
-    sim = Simulator(sc, flexible=False)
+    sim = Scene(sc)
     best = None
     for _ in range(repeats):
         r = er.run_fixed(sim, step, er.ReferenceSettings(n_modes=n_modes))
@@ -62,9 +62,9 @@ _CHILD = r"""
 import json, sys
 from sadacs.scenario import load_scenario
 from reference import exudyn_run as er
-from sadacs.simulate import Simulator
+from sadacs.scene import Scene
 sc = load_scenario(sys.argv[1], json.loads(sys.argv[2]), variant="ci")
-sim = Simulator(sc, flexible=False)
+sim = Scene(sc)
 best = None
 for _ in range(int(sys.argv[4])):
     r = er.run_fixed(sim, float(sys.argv[3]))

@@ -36,7 +36,8 @@ import time
 
 import numpy as np
 
-from sadacs.simulate import SimulationResult, Simulator
+from sadacs.results import SimulationResult
+from sadacs.scene import Scene
 
 from .exudyn_probe import _Probe
 from .exudyn_scene import _build
@@ -109,7 +110,7 @@ def _settings(opts: ReferenceSettings):
     return st
 
 
-def run_fixed(sim: Simulator, step: float, opts: ReferenceSettings = DEFAULT_SETTINGS,
+def run_fixed(sim: Scene, step: float, opts: ReferenceSettings = DEFAULT_SETTINGS,
               modes_cache: dict | None = None, progress: bool = False, callback=None) -> ReferenceRun:
     """One reference run at a fixed step (at most ``step``: ``solver.step / ceil(solver.step /
     step)``, so that the samples are step boundaries). ``callback(k, t, run, probe)``, if given, is

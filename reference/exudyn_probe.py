@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from sadacs.rotations import exp_so3, log_so3, matrix_to_quat
-from sadacs.simulate import Simulator
+from sadacs.scene import Scene
 
 from .exudyn_scene import _Run
 from .exudyn_settings import _exudyn
@@ -36,7 +36,7 @@ from .exudyn_settings import _exudyn
 class _Probe:
     """Reads the Exudyn state once per sample (cached per body) for channels and controllers."""
 
-    def __init__(self, sim: Simulator, run: _Run):
+    def __init__(self, sim: Scene, run: _Run):
         exu = _exudyn()
         self.OV = exu.OutputVariableType
         self.sim, self.run = sim, run

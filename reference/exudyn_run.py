@@ -3,7 +3,7 @@
 The scene is :func:`reference.exudyn_model.build_exudyn` (FFRF bodies carrying Exudyn's HCB modes
 of the same components, rigid bodies, hinges as revolute joints, ring bodies for 2-3 free axes).
 The modules below add the loads, the controllers, the time integration and the output channels,
-with the same definitions as the fast solver (``sadacs.simulate.Simulator``: input layout,
+with the same definitions as the fast solver (``sadacs.scene.Scene``: input layout,
 open-loop inputs ``u_open``, command tables ``tabulate``, controller law ``control_law``).
 
 The code is split by role, without import cycles (each module imports only the ones listed before
@@ -30,7 +30,8 @@ import numpy as np
 
 from sadacs.craig_bampton import CACHE_VERSION as CB_VERSION
 from sadacs.scenario import Scenario
-from sadacs.simulate import SimulationResult, Simulator
+from sadacs.results import SimulationResult
+from sadacs.scene import Scene
 
 from . import result_cache
 from .exudyn_integrate import run_fixed
@@ -110,7 +111,7 @@ def _to_cache(path, run: ReferenceRun) -> None:
 
 def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=None, *,
                   use_cache: bool = True, settings: ReferenceSettings | None = None,
-                  simulator: Simulator | None = None, modes_cache: dict | None = None) -> ReferenceRun:
+                  simulator: Scene | None = None, modes_cache: dict | None = None) -> ReferenceRun:
     """Run a validated scenario in Exudyn, fully nonlinearly; same output table as the fast solver
     (samples ``k * solver.step``, columns ``channel_columns(ch)`` for every output channel).
 
@@ -135,7 +136,7 @@ def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=Non
         got, _ = _from_cache(root, sc, step, opts)
         if got is not None:
             return got
-    sim = simulator or Simulator(sc, cache_dir, flexible=False)
+    sim = simulator or Scene(sc, cache_dir)
     modes_cache = {} if modes_cache is None else modes_cache
 
     def fixed(h):

@@ -1,7 +1,7 @@
 """The scene of the Exudyn reference: the model of ``reference.exudyn_model`` with the inputs,
 their loads and the measurement handles attached (:func:`_build`).
 
-Inputs u (``Simulator._layout_inputs``): [gimbal torques on the free axes | root wrench (6) |
+Inputs u (``sadacs.plant.InputLayout``): [gimbal torques on the free axes | root wrench (6) |
 one 6-wrench per (body, sensor) pair], realised as
 
 * free axis k of a hinge: one ``ObjectConnectorTorsionalSpringDamper`` on the two markers of
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sadacs.craig_bampton import fit_operator
-from sadacs.flexible import clamped_damping
-from sadacs.simulate import Simulator
+from sadacs.damping import clamped_damping
+from sadacs.scene import Scene
 
 from .exudyn_model import build_exudyn, fe_components
 from .exudyn_settings import ReferenceSettings, _exudyn
@@ -56,7 +56,7 @@ class _Inputs:
     evaluated once per integration segment (segments end at every breakpoint); the others at
     every step."""
 
-    def __init__(self, sim: Simulator):
+    def __init__(self, sim: Scene):
         self.terms = []            # (callable, indices, values, constant between breakpoints)
         for term in sim.plant.terms:
             idx = np.flatnonzero(term.column)
@@ -143,7 +143,7 @@ class _Run:
     build_s: float
 
 
-def _build(sim: Simulator, opts: ReferenceSettings, modes_cache: dict) -> _Run:
+def _build(sim: Scene, opts: ReferenceSettings, modes_cache: dict) -> _Run:
     exu = _exudyn()
     import exudyn.itemInterface as eii
 

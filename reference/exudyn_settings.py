@@ -15,7 +15,7 @@ import os
 import sys
 from dataclasses import asdict, dataclass, field
 
-from sadacs.simulate import SimulationResult
+from sadacs.results import SimulationResult
 
 CODE_VERSION = "exudyn-run-2"   # bump when the results of a run change
 

@@ -2,7 +2,7 @@
 
 An independent rigid run (the paper's MBDY role played by Pinocchio's articulated-body
 algorithm) with the same loads and controllers as the fast solver (shared definitions:
-``sadacs.loads``, the Simulator's input tables and controller laws), no flexibility: flexible
+``sadacs.loads``, the scene's input tables and controller laws), no flexibility: flexible
 channels (sensor ``disp``, flexible gimbal angles) are zero. Kinematic channels come from
 Pinocchio's frame placements and velocities, not from sadacs' own kinematics.
 
@@ -19,7 +19,8 @@ import pinocchio as pin
 
 from sadacs.rotations import log_so3, matrix_to_quat
 from sadacs.scenario import Scenario
-from sadacs.simulate import SimulationResult, Simulator
+from sadacs.results import SimulationResult
+from sadacs.scene import Scene
 
 from .pinocchio_model import (body_poses, build_pinocchio_model, fext_to_pin, q_from_pin, q_to_pin,
                               v_from_pin, v_to_pin)
@@ -27,7 +28,7 @@ from .pinocchio_model import (body_poses, build_pinocchio_model, fext_to_pin, q_
 
 def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResult:
     t0 = time.perf_counter()
-    sim = Simulator(sc, cache_dir, flexible=False)
+    sim = Scene(sc, cache_dir)
     model, data, maps = build_pinocchio_model(sim.tree)
     h = sc.solver.step
     N = int(round(sc.solver.duration / h))

@@ -41,17 +41,19 @@ from sadacs.craig_bampton import (atomic_savez, canonical_json, default_cache_di
 
 #: modules whose source determines a reference result (hashed into :func:`code_version`): the
 #: runner (``reference.exudyn_run`` and the modules it is split into) and every sadacs module in
-#: its import closure -- it takes the scene, the input layout, the load profiles, the controller
-#: laws and the sampling schedule from ``sadacs.simulate.Simulator`` and ``sadacs.plant``, so an
-#: edit of any of them may change a reference result (``sadacs.plant`` and the rigid package
-#: were missing here until December 21: a cached reference could outlive an edit of the load
-#: profiles). ``tests/test_caches.py`` checks that the closure is listed. The FE, component and
-#: reduction modules enter through :func:`sadacs.craig_bampton.reduction_code_version`.
+#: its import closure -- it takes the system, the rigid tree, the input layout, the load profiles,
+#: the controller laws and the sampling schedule from ``sadacs.scene.Scene`` and ``sadacs.plant``,
+#: so an edit of any of them may change a reference result (``sadacs.plant`` and the rigid
+#: package were missing here until December 21: a cached reference could outlive an edit of the
+#: load profiles). The fast solver's loop, modes, merge and mode updates are not in the closure
+#: (the reference builds a Scene, not a Simulator, since December 22), so editing them keeps the
+#: cached references. ``tests/test_caches.py`` checks that the closure is listed. The FE,
+#: component and reduction modules enter through :func:`sadacs.craig_bampton.reduction_code_version`.
 REFERENCE_MODULES = ("reference.exudyn_run", "reference.exudyn_model", "reference.exudyn_settings",
                      "reference.exudyn_scene", "reference.exudyn_probe", "reference.exudyn_integrate",
                      "reference.result_cache", "sadacs", "sadacs.scenario", "sadacs.system", "sadacs.loads",
-                     "sadacs.gimbal", "sadacs.rotations", "sadacs.simulate", "sadacs.plant", "sadacs.flexible",
-                     "sadacs.merge", "sadacs.modes", "sadacs.loop", "sadacs.memo", "sadacs.jitcache",
+                     "sadacs.gimbal", "sadacs.rotations", "sadacs.scene", "sadacs.plant", "sadacs.results",
+                     "sadacs.damping", "sadacs.memo", "sadacs.jitcache",
                      "sadacs.rigid", "sadacs.rigid.api", "sadacs.rigid.kernels", "sadacs.rigid.model",
                      "sadacs.rigid.so3")
 

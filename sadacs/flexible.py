@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
+from .damping import clamped_damping
 from .memo import by_identity
 from .merge import Merged
 from .modes import SystemModes, residual_flexibility, rigid_coordinates
@@ -185,17 +186,6 @@ class FlexibleModel:
     def energy(self, eta: np.ndarray, v: np.ndarray) -> float:
         """Modal energy 0.5 sum(v^2 + omega^2 eta^2) (J, mass-normalised modes)."""
         return 0.5 * float(v @ v + (self.omega ** 2) @ (eta ** 2))
-
-
-def clamped_damping(M: np.ndarray, K: np.ndarray, zeta: float) -> np.ndarray:
-    """``D = M V diag(2 zeta w) V^T M`` with ``(w^2, V)`` the mass-normalised modes of (K, M):
-    the damping matrix that gives every mode of a clamped model the ratio ``zeta`` (M, K
-    symmetrised first; D symmetric)."""
-    M, K = 0.5 * (M + M.T), 0.5 * (K + K.T)
-    lam, V = sla.eigh(K, M)
-    MV = M @ V
-    D = (MV * (2.0 * zeta * np.sqrt(np.clip(lam, 0.0, None)))) @ MV.T
-    return 0.5 * (D + D.T)
 
 
 def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,108 +51,13 @@ from . import rigid as rb
 from .rigid.so3 import quat_of, rotvec_of_composition
 from .flexible import CARRY_MODES, FlexibleModel, build_flexible, component_damping, map_state, step_modal
 from .memo import by_identity
-from .loads import command_value
 from .merge import merge
 from .modes import system_modes
-from .plant import build_plant
-from .rotations import exp_so3, log_so3, quat_to_matrix
+from .results import SimulationFailed, SimulationResult, write_table  # noqa: F401 (the public names' old home)
+from .rotations import quat_to_matrix
 from .scenario import Scenario
-from .system import System, build_system
-
-
-# ---------------------------------------------------------------------------------------------
-# the rigid tree of a system
-# ---------------------------------------------------------------------------------------------
-
-_TREES: dict = {}
-
-
-def rigid_tree(system: System) -> rb.RigidTree:
-    """The RB model: bodies in tree order (root first), one gimbal joint per non-root body.
-    Body k of the tree is scenario body ``system.order[k]``; free axes in the global order of
-    ``system.free_axes``."""
-    pos = {b: k for k, b in enumerate(system.order)}
-    bodies = []
-    for b in system.order:
-        c = system.comps[b]
-        bodies.append(rb.RigidBody(system.scenario.bodies[b].name, float(c.mass), c.com.copy(), c.inertia.copy()))
-    joints = []
-    for b in system.order[1:]:
-        hd = system.hinges[system.hinge_of[b]]
-        joints.append(rb.GimbalJoint(
-            hd.name, pos[hd.p_body], pos[b], system.comps[hd.p_body].interface_points[hd.port].copy(),
-            hd.p_triad.copy(), system.comps[b].interface_points[hd.inboard].copy(), hd.q_triad.copy(),
-            hd.sequence, hd.free.copy(), hd.angles.copy(), hd.stiffness.copy(), hd.damping.copy()))
-    return rb.RigidTree(tuple(bodies), tuple(joints))
-
-
-def initial_state(system: System) -> tuple[np.ndarray, np.ndarray]:
-    """(q0, v0) of the RB from the scenario (root pose and rates, hinge angles and rates)."""
-    root = system.scenario.bodies[system.order[0]]
-    quat = np.array(root.orientation if root.orientation is not None else [1.0, 0, 0, 0])
-    R = quat_to_matrix(quat)
-    r = np.array(root.position if root.position is not None else [0.0, 0, 0])
-    vN = np.array(root.velocity if root.velocity is not None else [0.0, 0, 0])
-    w = np.array(root.angular_velocity if root.angular_velocity is not None else [0.0, 0, 0])
-    th = np.array([system.hinges[h].angles[a] for h, a in system.free_axes])
-    thd = np.array([system.hinges[h].rates[a] for h, a in system.free_axes])
-    return np.concatenate([r, quat / np.linalg.norm(quat), th]), np.concatenate([R.T @ vN, w, thd])
-
-
-# ---------------------------------------------------------------------------------------------
-# result
-# ---------------------------------------------------------------------------------------------
-
-@dataclass
-class SimulationResult:
-    """t : (n,) s. columns : names (``<channel>.<component>``). data : (n, ncols).
-    counters : steps, rhs_evals, merges, eigensolutions, mode_updates, mode_cache_hits,
-    reductions, reduction_cache_hits, setup_s, loop_s, envelope (the run's validity
-    indicators: ``rate_ratio``, ``flex_rotation_rad``; see :meth:`Simulator.envelope_warnings`).
-    updates : one dict per mode update. warnings : the run left the validity envelope (text)."""
-    t: np.ndarray
-    columns: list[str]
-    data: np.ndarray
-    counters: dict = field(default_factory=dict)
-    updates: list = field(default_factory=list)
-    warnings: list = field(default_factory=list)
-
-    def to_frame(self):
-        import pandas as pd
-        df = pd.DataFrame(self.data, columns=self.columns)
-        df.insert(0, "t", self.t)
-        return df
-
-    def column(self, name: str) -> np.ndarray:
-        return self.data[:, self.columns.index(name)]
-
-    def write(self, path) -> None:
-        write_table(self.to_frame(), path)
-
-
-def write_table(df, path) -> None:
-    from pathlib import Path
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    if path.suffix == ".parquet":
-        df.to_parquet(tmp, index=False)
-    elif path.suffix == ".csv":
-        df.to_csv(tmp, index=False, float_format="%.12g")
-    else:
-        raise ValueError(f"{path}: output must be .csv or .parquet")
-    tmp.replace(path)
-
-
-class SimulationFailed(RuntimeError):
-    """A run that left its physics: non-finite state, a gimbal approaching lock, an elastic
-    deflection beyond what the linear flexible model can mean. ``time`` (s) and ``where`` (the
-    hinge, body or channel) locate it, ``cause`` says why and which setting addresses it;
-    ``partial`` is the output table up to that sample (a :class:`SimulationResult`)."""
-
-    def __init__(self, message: str, time: float, where: str, cause: str, partial: SimulationResult):
-        super().__init__(message)
-        self.time, self.where, self.cause, self.partial = time, where, cause, partial
+from .scene import Scene, initial_state, rigid_tree  # noqa: F401 (likewise)
+from .system import System
 
 
 #: a gimbal whose first and third free axes are this close to parallel (|cos| or |sin| of the
@@ -198,15 +102,10 @@ ENVELOPE_FLEX_ROTATION = 0.1
 # the simulator
 # ---------------------------------------------------------------------------------------------
 
-class _StepBreakpoints(dict):
-    """step index -> the breakpoints inside that step; a step without any reads as ``[]``."""
-
-    def __missing__(self, k):
-        return []
-
-
-class Simulator:
-    """Setup (everything a configuration determines) and the time loop of one scenario."""
+class Simulator(Scene):
+    """Setup (everything a configuration determines) and the time loop of one scenario: its
+    :class:`~sadacs.scene.Scene` (system, rigid tree, plant, sampling, controller laws) with the
+    flexible model and the loop."""
 
     def __init__(self, scenario: Scenario, cache_dir=None, system: System | None = None,
                  retained: int | None = None, residual: bool | None = None,
@@ -224,10 +123,8 @@ class Simulator:
         projects (``flexible.map_state``'s ``carry``: "deviation" from the quasi-static
         equilibrium, or the "total" displacement)."""
         t0 = time.perf_counter()
-        self.sc = sc = scenario
-        self.system = system or build_system(sc, cache_dir)
-        s = self.system
-        self.opts = sc.solver
+        Scene.__init__(self, scenario, cache_dir, system)
+        sc, s = self.sc, self.system
         self.residual = sc.solver.residual if residual is None else residual
         self.updates_enabled = (sc.solver.mode_updates if mode_updates is None else mode_updates) and s.n_free > 0
         if not (np.isfinite(update_ahead) and 0.0 <= update_ahead <= 1.0):
@@ -237,24 +134,10 @@ class Simulator:
             raise ValueError(f"update_carry must be one of {CARRY_MODES}, got {update_carry!r}")
         self.update_carry = update_carry
         self.retained_override = retained if retained is not None else sc.solver.retained_modes
-        # the RB model is the system's: packed once per system (the points of a sweep share it),
-        # each simulator with its own scratch
-        self.tree = by_identity(_TREES, (s,), lambda: rigid_tree(s))
-        self.packed = rb.compile_tree(self.tree).with_own_scratch()
-        self.q0, self.v0 = initial_state(s)
-        self.pos = {b: k for k, b in enumerate(s.order)}
         self.counters = {"steps": 0, "rhs_evals": 0, "merges": 0, "eigensolutions": 0,
                          "mode_updates": 0, "mode_cache_hits": 0,
                          "reductions": s.stats.get("reductions", 0),
                          "reduction_cache_hits": s.stats.get("cache_hits", 0)}
-        self._layout()
-        self.wrench_targets = [(self.pos[s.body_index(b)],
-                                s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)])
-                               for b, n in self.wrench_pairs]
-        self.has_sampled_control = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
-                                       for c in sc.controllers)
-        self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
-        self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
         # damping_model "components": the bodies' damping matrix (their clamped modes, the
         # reference's model), projected on the system modes at each merge; "system": None
         self.structural_damping = None
@@ -277,20 +160,6 @@ class Simulator:
             self.fb = self.flexible_at(s.initial_angles())
         self.counters["setup_s"] = time.perf_counter() - t0
         self._setup_counters = dict(self.counters)
-
-    # -- the plant's layouts (sadacs.plant), under the names the loop uses ---------------------------
-    def _layout(self):
-        s, sc = self.system, self.sc
-        self.plant = build_plant(s, sc, lambda: rb.mass_matrix(self.packed, self.q0))
-        pi, po = self.plant.inputs, self.plant.outputs
-        self.n_free, self.i_root, self.n_in = s.n_free, pi.i_root, pi.n_in
-        self.wrench_pairs = list(pi.wrench_pairs)
-        self.channels = po.names
-        self.columns = po.columns
-        self.sensor_rows, self.disp_rows, self.root_rows, self.n_out = \
-            po.sensor_rows, po.disp_rows, po.root_rows, po.n_out
-        self.attitude_ctrl = [c for c in sc.controllers if c.kind == "attitude_pd"]
-        self.breakpoints = self.plant.breakpoints
 
     def _input_map(self, merged) -> np.ndarray:
         return self.plant.inputs.input_map(self.system, merged)
@@ -356,48 +225,7 @@ class Simulator:
                 self.shared_modes.pop(next(iter(self.shared_modes)))
         return fb
 
-    def u_open(self, t) -> np.ndarray:
-        """Open-loop inputs (len(t), n_in) at times t (array)."""
-        return self.plant.u_open(t)
-
-    # -- loop -----------------------------------------------------------------------------------
     CHUNK = 4096   # steps whose open-loop inputs and commands are tabulated at once
-
-    def body_wrenches(self, U, out) -> None:
-        """Body-load inputs of U (..., n_in) as rigid-solver external wrenches, written into out
-        (..., nb, 6): force, and torque about the body origin (sensor point p: torque + p x F),
-        in the body frame."""
-        out[...] = 0.0
-        for jj, (kb, p) in enumerate(self.wrench_targets):
-            c0 = self.i_root + 6 + 6 * jj
-            F = U[..., c0:c0 + 3]
-            out[..., kb, :3] += F
-            out[..., kb, 3:] += U[..., c0 + 3:c0 + 6] + np.cross(p, F)
-
-    def segment_ends(self, times) -> "_StepBreakpoints":
-        """Per step k of the sample grid ``times``, the load-profile breakpoints strictly inside
-        it (the loop splits those steps there, so discontinuous profiles cost no order): a
-        mapping k -> list, ``[]`` for the (many) steps without one."""
-        h = self.opts.step
-        N = len(times) - 1
-        ends = _StepBreakpoints()
-        for b in self.breakpoints:
-            k = int(np.floor(b / h))
-            if 0 <= k < N and times[k] + 1e-9 * h < b < times[k + 1] - 1e-9 * h:
-                ends.setdefault(k, []).append(float(b))
-        return ends
-
-    def tabulate(self, k0, k1, times, nsub):
-        """Open-loop inputs at the RK stage times of steps k0..k1-1 without inner breakpoints
-        (N, nsub, 3, n_in), and the controllers' commands at the sample times."""
-        h = self.opts.step
-        hs = h / nsub
-        base = times[k0:k1, None] + hs * np.arange(nsub)[None, :]
-        T3 = np.stack([base, base + 0.5 * hs, np.nextafter(base + hs, -np.inf)], axis=-1)
-        U3 = self.u_open(T3.ravel()).reshape(k1 - k0, nsub, 3, self.n_in)
-        cmds = [command_value(c.command, times[k0:k1]) if c.kind == "gimbal_pd" and c.sampled else None
-                for c in self.sc.controllers]
-        return U3, cmds
 
     def run(self, progress: bool | None = None, loop: str = "compiled") -> SimulationResult:
         """One run from the initial state (re-entrant: the counters are this run's, on top of
@@ -904,42 +732,6 @@ class Simulator:
             hints.append("check the loads (units, peaks) and very light or very stiff components; a smaller "
                          "solver.step or more solver.rigid_substeps shows whether it is numerical")
         return "; ".join(hints)
-
-    # -- controllers and passive hinge torques (held over a step) ----------------------------------
-    def control_from_state(self, j, cmds, q, v, y, yd) -> np.ndarray:
-        """Controller torques at the j-th sample of the current table (``cmds``), from the total
-        motion: rigid state (q, v) plus the FB outputs (y, yd)."""
-        theta = q[7:] + y[:self.n_free]
-        theta_dot = v[6:] + yd[:self.n_free]
-        R_root = w_root = None
-        if self.attitude_ctrl:
-            r0 = self.root_rows
-            R_root = quat_to_matrix(q[3:7]) @ exp_so3(y[r0 + 3:r0 + 6])
-            w_root = v[3:6] + yd[r0 + 3:r0 + 6]
-        return self.control_law(j, cmds, theta, theta_dot, R_root, w_root)
-
-    def control_law(self, j, cmds, theta, theta_dot, R_root=None, w_root=None) -> np.ndarray:
-        """The controllers of the scenario as a function of the total motion they sense (shared
-        with the reference, so both codes close the same loops):
-
-        theta, theta_dot : (n_free,) total Euler angles and rates of the free axes (rad, rad/s).
-        R_root : (3, 3) total attitude R_{N<-root reference frame}; w_root : (3,) its angular
-        velocity in that frame (needed by ``attitude_pd`` only).
-        ``gimbal_pd``: ``kp (theta_c - theta) + kd (rate_c - theta_dot)`` on its axis, with
-        theta_c = initial angle + command. ``attitude_pd``: torque ``-kp log(R_c^T R) - kd w`` on
-        the root (root frame). Returns the input vector u (n_in,)."""
-        s = self.system
-        u = np.zeros(self.n_in)
-        for c, cmd in zip(self.sc.controllers, cmds):
-            if c.kind == "gimbal_pd" and c.sampled:
-                h = s.hinge_index(c.hinge)
-                i = s.hinges[h].free_index[c.axis - 1]
-                ref = s.hinges[h].angles[c.axis - 1] + cmd[0][j]
-                u[i] += c.kp * (ref - theta[i]) + c.kd * (cmd[1][j] - theta_dot[i])
-            elif c.kind == "attitude_pd":
-                err = log_so3(quat_to_matrix(c.attitude).T @ R_root)
-                u[self.i_root + 3:self.i_root + 6] += -c.kp * err - c.kd * w_root
-        return u
 
     def _spring_rigid(self, q, v) -> np.ndarray:
         """Spring/damper torques of the rigid angles as an input vector (for the FB)."""

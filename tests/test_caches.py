@@ -535,13 +535,30 @@ def test_the_reference_code_version_covers_the_runners_import_closure():
     (``REFERENCE_MODULES``) or the reductions' (``REDUCTION_MODULES``): an edit of any module the
     reference takes its inputs from invalidates its cached results. (sadacs.plant, the load
     profiles and input layout, was not hashed until this test was written.)"""
-    import subprocess
-    import sys
-    code = ("import sys, reference.exudyn_run\n"
-            "print('\\n'.join(sorted(m for m, v in sys.modules.items() if m.split('.')[0] in "
-            "('sadacs', 'reference') and getattr(v, '__file__', None))))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    closure = set(out.stdout.split())
+    closure = _reference_closure("reference.exudyn_run")
     assert "sadacs.plant" in closure and "reference.exudyn_scene" in closure     # the probe works
     hashed = set(rcache.REFERENCE_MODULES) | set(cb.REDUCTION_MODULES) | {"reference"}
     assert closure <= hashed, sorted(closure - hashed)
+
+
+def _reference_closure(*runners) -> set:
+    """The sadacs and reference modules that importing the ``runners`` loads, in a fresh
+    interpreter."""
+    import subprocess
+    import sys
+    code = (f"import sys, {', '.join(runners)}\n"
+            "print('\\n'.join(sorted(m for m, v in sys.modules.items() if m.split('.')[0] in "
+            "('sadacs', 'reference') and getattr(v, '__file__', None))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return set(out.stdout.split())
+
+
+def test_the_references_import_nothing_of_the_fast_loop():
+    """The references take the scene (``sadacs.scene``: system, rigid tree, plant, sampling,
+    controller laws), not the fast solver: the loop, the flexible model, the merge and the modes
+    are outside their import closure, so an edit of those keeps every cached reference (they
+    were inside until the reference stopped building a ``Simulator``)."""
+    fast = {"sadacs.simulate", "sadacs.loop", "sadacs.flexible", "sadacs.merge", "sadacs.modes"}
+    closure = _reference_closure("reference.exudyn_run", "reference.pinocchio_run")
+    assert "sadacs.scene" in closure                                          # the probe works
+    assert not closure & fast, sorted(closure & fast)

@@ -26,7 +26,6 @@ import json
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from sadacs.components import box_component, rigid_mass_matrix

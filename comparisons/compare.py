@@ -134,6 +134,17 @@ def ablations(sc: Scenario, fast: Run, cache_dir=None):
     return out
 
 
+def drive_end(sc: Scenario) -> float:
+    """When the drive is over: the latest end of a load profile with a duration or of a slew
+    command (0 when the scene has none: its whole run is then 'after the drive'). The one
+    definition of "after the loads" of the floor and update studies."""
+    ends = [ld.profile.start + ld.profile.duration for ld in sc.loads
+            if getattr(ld.profile, "duration", None) is not None]
+    ends += [c.command.start + c.command.duration for c in sc.controllers
+             if getattr(c, "command", None) is not None and c.command.kind == "slew"]
+    return float(max(ends, default=0.0))
+
+
 def early_window(sc: Scenario) -> float:
     """End of the early flexible response: the end of the first load pulse or command, capped
     at a fifth of the run."""

@@ -40,7 +40,7 @@ import pandas as pd
 from sadacs.scenario import load_scenario
 from sadacs.simulate import Simulator
 
-from .compare import early_window, rigid_response
+from .compare import drive_end, early_window, rigid_response
 from .convergence import refine
 from .metrics import compare_tables, headline, scene_size
 from .work_precision import scenario_parser
@@ -118,11 +118,6 @@ def run_case(path, variant, overrides, progress=print) -> dict:
             dr["error_without_drift"] = float(again[0]["flex_nrms"])
         out.update(dr)
     return out
-
-
-def drive_end(sc) -> float:
-    d = drive(sc)
-    return d["start"] + d["dur"]
 
 
 def late_drift(truth, fast, rigid_df, col: str, t_end: float) -> dict:

@@ -35,7 +35,7 @@ import pandas as pd
 from sadacs.scenario import load_scenario
 from sadacs.simulate import Simulator
 
-from .compare import early_window, rigid_response
+from .compare import drive_end, early_window, rigid_response
 from .convergence import refine
 from .metrics import compare_tables, headline, scene_size
 from .work_precision import scenario_parser
@@ -44,16 +44,6 @@ THRESHOLDS = (5.0, 2.0, 1.0, 0.5, 0.25)
 #: the issue's acceptance: the channel within 10 % of its finest-threshold value, the vibration
 #: after the drive within 10 % of the truth's, every update's projection residual <= 1 %
 CHANNEL_TOL, VIBRATION_TOL, RESIDUAL_TOL = 0.10, 0.10, 0.01
-
-
-def drive_end(sc) -> float:
-    """When the drive is over: the latest end of a load profile with a duration or of a slew
-    command (0 when the scene has none: its whole run is then 'after the drive')."""
-    ends = [ld.profile.start + ld.profile.duration for ld in sc.loads
-            if getattr(ld.profile, "duration", None) is not None]
-    ends += [c.command.start + c.command.duration for c in sc.controllers
-             if getattr(c, "command", None) is not None and c.command.kind == "slew"]
-    return float(max(ends, default=0.0))
 
 
 def vibration_rms(df, rigid_df, col: str, t0: float) -> float:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from comparisons.update_study import drive_end, vibration_rms
+from comparisons.compare import drive_end
+from comparisons.update_study import vibration_rms
 from sadacs.scenario import load_scenario
 
 

@@ -12,7 +12,7 @@ from sadacs.cli import add_common, cache_arg, output_path, build_parser, run
 
 def cmd_reference(args) -> int:
     from sadacs.scenario import load_scenario
-    from sadacs.simulate import write_table
+    from sadacs.results import write_table
 
     out = output_path(args)
     sc = load_scenario(args.file, args.overrides, args.variant)
@@ -23,9 +23,20 @@ def cmd_reference(args) -> int:
         print(f"{sc.name}: Pinocchio rigid run, {res.counters['steps']} steps, "
               f"{res.counters['wall_s']:.3f} s -> {out}", file=sys.stderr)
         return 0
-    from reference.exudyn_run import run_reference
-    ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=cache_arg(args),
-                        use_cache=not args.no_cache)
+    from reference.exudyn_run import ReferenceFailed, run_reference
+    try:
+        ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=cache_arg(args),
+                            use_cache=not args.no_cache)
+    except ReferenceFailed as e:
+        # keep what was computed, as `simulate` does: the table up to the failure, marked incomplete
+        if e.partial is not None:
+            part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
+            write_table(e.partial.to_frame(), part)
+            t_end = float(e.partial.t[-1]) if len(e.partial.t) else 0.0
+            print(f"error: {e}", file=sys.stderr)
+            print(f"{sc.name}: INCOMPLETE reference: table up to t = {t_end:.6g} s -> {part}", file=sys.stderr)
+            return 3
+        raise
     write_table(ref.result.to_frame(), out)
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
            if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")
@@ -44,7 +55,8 @@ def cmd_compare(args) -> int:
         return 3
     h, ref = summary["headline"], summary["reference"]
     sp = {s["kind"]: s for s in summary["speed"]}
-    print(f"{summary['scenario']}: worst flexible-part error {h['value']:.3g} ({h['metric']}, {h['column']}); "
+    what = "worst error (total motion, no flexible signal)" if h["metric"] == "nrms" else "worst flexible-part error"
+    print(f"{summary['scenario']}: {what} {h['value']:.3g} ({h['metric']}, {h['column']}); "
           f"reference error {ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}); speedup "
           + ", ".join(f"{k} {v['speedup_warm']:.3g}x warm / {v['speedup_cold']:.3g}x cold" for k, v in sp.items()))
     return 0

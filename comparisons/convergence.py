@@ -2,8 +2,10 @@
 
 A reference is the truth only where it is converged. ``refine`` runs the reference at steps
 ``h, h/2, h/4`` (cached), and estimates the error of the finest run per column from the two
-successive differences, measured with the flexible-part metric of comparisons/metrics.py
-(``flex_nrms``: RMS difference over the truth's flexible excursion):
+successive differences, measured with the headline's metric (comparisons/metrics.py): the
+flexible-part ``flex_nrms`` (RMS difference over the truth's flexible excursion), or, in a scene
+without flexible signal (a rigid scene, whose headline is the total motion), ``nrms`` (over the
+total excursion):
 
     d1 = ||y(h) - y(h/2)||,  d2 = ||y(h/2) - y(h/4)||,  p_obs = log2(d1 / d2),
     err(h/4) ~ d2 / (2^p - 1)  with  p = clip(p_obs, P_MIN, ORDER)
@@ -28,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import compare_tables, headline, measured
+from .metrics import HEADLINE_METRIC, compare_tables, headline, measured
 
 ORDER = 2.0
 P_MIN = 0.5
@@ -38,7 +40,8 @@ TARGET_RATIO = 0.1
 @dataclass
 class Refinement:
     """steps : (k,) s, coarse to fine; runs : the ReferenceRun of each step; truth : the finest
-    run's table; est : per column, the estimated error of the truth (flex_nrms units); order :
+    run's table; est : per column, the estimated error of the truth (in ``metric`` units: flex_nrms,
+    or nrms for a scene without flexible signal, as its headline); order :
     per column, the observed order; asymptotic : per column; ref_error : the truth's error on the
     headline metric (worst est over the columns with flexible signal) and ``ref_error_column``;
     target : the error the truth had to reach (``target_ratio`` x the fast solver's headline),
@@ -60,6 +63,7 @@ class Refinement:
     early_window: float = 0.0
     size: float = 0.0
     errors: dict = field(default_factory=dict)
+    metric: str = HEADLINE_METRIC
 
     def error_of(self, df) -> float:
         """Headline error of a reference table against the truth, plus the truth's error bar."""
@@ -67,16 +71,19 @@ class Refinement:
         return headline(rows)[0] + self.ref_error
 
 
-def estimate(coarse, mid, fine, rigid_df, early_window: float, size: float = 0.0):
-    """Per-column (est, p_obs, asymptotic) of the finest of three tables at h, h/2, h/4."""
+def estimate(coarse, mid, fine, rigid_df, early_window: float, size: float = 0.0, metric: str = HEADLINE_METRIC):
+    """Per-column (est, p_obs, asymptotic) of the finest of three tables at h, h/2, h/4, in the
+    units of ``metric``: ``flex_nrms`` (over the flexible excursion) or ``nrms`` (over the total
+    excursion: the headline of a scene without flexible signal)."""
+    scale = "flex_scale" if metric == HEADLINE_METRIC else "scale"
     r1 = {r["column"]: r for r in compare_tables(coarse, mid, early_window, rigid_df=rigid_df, size=size)}
     r2 = compare_tables(mid, fine, early_window, rigid_df=rigid_df, size=size)
     out = {}
     for r in r2:
         c = r["column"]
-        d2 = r["flex_nrms"]
-        # both differences over the finest run's flexible excursion
-        d1 = r1[c]["flex_nrms"] * r1[c]["flex_scale"] / r["flex_scale"] if r["flex_scale"] > 0 else r1[c]["flex_nrms"]
+        d2 = r[metric]
+        # both differences over the finest run's excursion
+        d1 = r1[c][metric] * r1[c][scale] / r[scale] if r[scale] > 0 else r1[c][metric]
         if not (np.isfinite(d1) and np.isfinite(d2)):
             out[c] = (float("inf"), float("nan"), False)
             continue
@@ -110,8 +117,16 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
     while True:
         truth = runs[-1].result.to_frame()
         dfs = [r.result.to_frame() for r in runs[-3:]]
+        # the headline's metric: the flexible part, or the total motion of a scene without
+        # flexible signal (a rigid scene: its flexible parts are rounding noise, and an error bar
+        # in their units measured noise over noise, 0.8 at every step)
         est, rows = estimate(*dfs, rigid_df, early_window, size)
-        meas = measured(rows, True) or measured(rows, False)
+        meas = measured(rows, True)
+        metric = HEADLINE_METRIC
+        if not meas:
+            metric = "nrms"
+            est, rows = estimate(*dfs, rigid_df, early_window, size, metric=metric)
+            meas = measured(rows, False)
         worst = max(meas, key=lambda r: est[r["column"]][0], default=None)
         ref_error = est[worst["column"]][0] if worst is not None else 0.0
         target = float("nan")
@@ -135,7 +150,7 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
                      asymptotic={c: v[2] for c, v in est.items()}, ref_error=float(ref_error),
                      ref_error_column=worst["column"] if worst is not None else "", target=target,
                      converged=bool(converged), log=log, rigid_df=rigid_df, early_window=early_window,
-                     size=size)
+                     size=size, metric=metric)
     for r, e in zip(runs, log):
         ref.errors[r.step] = ref.error_of(r.result.to_frame()) if r is not runs[-1] else ref.ref_error
         e["error"] = ref.errors[r.step]

@@ -173,7 +173,11 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
                    size: float = 0.0) -> list[dict]:
     """Metric rows (one per column) of ``fast_df`` against the truth ``ref_df`` (pandas tables,
     column ``t`` first). With ``rigid_df`` (the scene's rigid-only response on any grid), every
-    row also carries the flexible-part metrics; without it the flexible part is the total.
+    row also carries the flexible-part metrics; without it the flexible part is the total. A
+    ``rigid_df`` marked ``attrs["flexible"] = False`` (:func:`comparisons.compare.rigid_response`
+    of a scene without flexible bodies) says the scene has no flexible part: no row has flexible
+    signal, whatever the truth's difference to the rigid response (there it is the reference's
+    own step error, which made a rigid chain's flexible parts "signal" at coarse steps).
     ``size`` (m): the scene's length scale for the noise floor (``scene_size``).
 
     The components of one vector channel (x, y, z; or w, x, y, z) share one scale: the largest
@@ -185,6 +189,7 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
     t = fast_df["t"].to_numpy()
     B = align(t, None, ref_df["t"].to_numpy(), ref_df[cols].to_numpy())
     A = fast_df[cols].to_numpy()
+    has_flex = rigid_df is None or bool(rigid_df.attrs.get("flexible", True))
     if rigid_df is not None:
         R = align(t, None, rigid_df["t"].to_numpy(), rigid_df[cols].to_numpy())
     else:
@@ -206,10 +211,10 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
                      "flex_nrms": _ratio(float(np.sqrt(np.mean(d ** 2))), Sf),
                      "flex_peak": _ratio(float(np.max(np.abs(d))), Sf),
                      "flex_early": _ratio(float(np.max(np.abs(d[e]))), max(gse[g], 1e-9 * Sf)),
-                     "flex_scale": Sf, "flex_signal": bool(Sf > floor and flexible_part_defined(c)),
+                     "flex_scale": Sf, "flex_signal": bool(has_flex and Sf > floor and flexible_part_defined(c)),
                      # this component's own excursions (a figure draws only components with signal)
                      "own_signal": bool(_scale(B[:, j]) > floor),
-                     "own_flex_signal": bool(_scale(Bf[:, j]) > floor and flexible_part_defined(c))})
+                     "own_flex_signal": bool(has_flex and _scale(Bf[:, j]) > floor and flexible_part_defined(c))})
     return rows
 
 

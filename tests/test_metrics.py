@@ -151,3 +151,46 @@ def test_health_checks_name_time_channel_and_cause():
     rigid = frame(**{"hinge.h.angle1": slew(T)})
     spun = frame(**{"hinge.h.angle1": slew(T) + 0.5 * np.sin(T)})
     assert "not a small flexible rotation" in check_run(spun, _Sc, None, rigid)[0]
+
+
+def test_a_rigid_scene_gets_its_error_bar_in_the_total_motion_metric():
+    """A scene without flexible signal: its headline is the total ``nrms`` and so is the truth's
+    error bar. Its flexible parts (reference minus the rigid-only response) are rounding-level,
+    and a bar in their units measured noise over noise: 0.8 at every step of a rigid chain, so the
+    refinement ran to ``reference.min_step`` and called the truth unconverged."""
+    from types import SimpleNamespace
+
+    from comparisons.convergence import refine
+
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    g = np.cos(3.0 * T)
+    rng = np.random.default_rng(1)
+
+    def run_at(h):
+        y = slew(T) + 2e-3 * h ** 2 * g + 1e-12 * rng.standard_normal(len(T))   # second order, tiny
+        return SimpleNamespace(step=h, wall_s=0.0, counters={},
+                               result=SimpleNamespace(to_frame=lambda y=y: frame(**{"hinge.h.angle1": y})))
+
+    sc = SimpleNamespace(reference=SimpleNamespace(step=1e-2, min_step=1e-6), solver=SimpleNamespace(step=1e-2))
+    ref = refine(sc, run_at, rigid, 1.0, fast_error=lambda truth: 1e-6)
+    rows = compare_tables(run_at(1e-2 / 4).result.to_frame(), rigid, 1.0, rigid_df=rigid)
+    assert not measured(rows, True)                       # no flexible signal anywhere
+    # the bar is the finest run's total error: 2e-3 (h/4)^2 rms(g) over the 2 rad slew, Richardson
+    e_true = 2e-3 * (1e-2 / 4) ** 2 * np.sqrt(np.mean(g ** 2)) / 2.0
+    assert ref.ref_error == pytest.approx(e_true, rel=1e-2)
+    assert ref.converged and len(ref.steps) == 3 and ref.metric == "nrms"
+
+
+def test_a_scene_without_flexible_bodies_has_no_flexible_signal():
+    """The rigid-only response of a scene without flexible bodies is marked so (``attrs``): the
+    truth's difference to it is then the reference's own step error, not a flexible part, and no
+    row may read it as flexible signal (a rigid chain's coarse reference steps did, and the
+    refinement measured its error bar in those units: 0.56 down to 3e-5 s steps)."""
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    truth = frame(**{"hinge.h.angle1": slew(T) + 1e-3 * np.sin(T)})     # well above the noise floor
+    (r,) = compare_tables(truth, truth, 1.0, rigid_df=rigid)
+    assert r["flex_signal"] and r["own_flex_signal"]                    # unmarked: read as flexible
+    rigid.attrs["flexible"] = False
+    (r,) = compare_tables(truth, truth, 1.0, rigid_df=rigid)
+    assert not r["flex_signal"] and not r["own_flex_signal"] and r["signal"]
+    assert headline([r])[2] == "nrms"

@@ -75,9 +75,10 @@ MAX_NODES = 200_000
 MAX_SAMPLES = 20_000_000
 #: Largest scenario file read (real ones are a few kB).
 MAX_FILE_BYTES = 16 * 2**20
-#: The time grid ``k * step``, ``k <= round(duration / step)``, must end within this fraction
-#: of ``duration``.
-DURATION_REL_TOL = 1e-3
+#: The time grid ``k * step``, ``k <= round(duration / step)``, must end at ``duration`` to
+#: within this fraction of the step (rounding of decimal inputs only: it was 1e-3 of the
+#: duration, which let a 10 000-step run end 10 steps early or late, silently)
+DURATION_STEP_TOL = 1e-6
 #: Relative slack of the step comparisons (``reference.step <= solver.step``...), so that
 #: values equal up to rounding are accepted.
 _STEP_SLACK = 1e-9
@@ -967,7 +968,7 @@ def check_limits(sc: Scenario, clip_modes: bool = True) -> list[str]:
                    f"{ratio:.3g} integration steps; use a longer step or a shorter duration")
     else:
         n = round(ratio)
-        if abs(n * h - D) > DURATION_REL_TOL * D:
+        if abs(n * h - D) > DURATION_STEP_TOL * h:
             out.append(f"solver.duration: {D:g} s is not a whole number of solver.step = {h:g} s "
                        f"({ratio:.4g} steps): the samples k * step would end at t = {n * h:g} s; "
                        f"make the duration a multiple of the step")

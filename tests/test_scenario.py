@@ -278,8 +278,14 @@ def test_step_longer_than_duration():
 
 def test_duration_not_a_whole_number_of_steps():
     refuse_set(["solver.step=2", "solver.duration=3"], "solver.duration", "not a whole number", "t = 4 s")
-    # 3333.3 steps: the samples end 0.01 % early, within the 0.1 % accepted
-    load_scenario(HUB_PLATE, ["solver.step=0.003", "solver.duration=10", "reference.step=1e-3"])
+    # 3333.3 steps: the samples would end 1e-3 s early, a third of a step (it was accepted while
+    # the tolerance was 1e-3 of the duration: a 10 000-step run could end 10 steps off, silently)
+    refuse_set(["solver.step=0.003", "solver.duration=10", "reference.step=1e-3"], "solver.duration",
+               "not a whole number", "3333 steps", "t = 9.999 s")
+    refuse_set(["solver.duration=2.0015"], "solver.duration", "not a whole number")
+    # a decimal duration that is a multiple up to rounding is one: 0.1 / 0.001 = 100.00000000000001
+    sc = load_scenario(HUB_PLATE, ["solver.step=0.001", "solver.duration=0.1", "reference.step=1e-4"])
+    assert round(sc.solver.duration / sc.solver.step) == 100
 
 
 def test_reference_step_longer_than_solver_step():

@@ -144,3 +144,26 @@ def test_energy_monitor_catches_an_integration_that_gains_energy(monkeypatch):
     monkeypatch.setattr(simmod.rb, "step_rk4", pumping)
     with pytest.raises(SimulationFailed, match="rigid energy grew"):
         Simulator(sc).run(progress=False, loop="python")
+
+
+def test_a_failed_reference_keeps_its_partial_table(tmp_path, capsys, monkeypatch):
+    """``sadacs reference`` keeps what it computed, as ``simulate`` does: a run whose Newton
+    iteration fails writes its table up to the last sample as ``OUT.incomplete.csv`` and exits 3
+    (the message pointed at "the partial table", which no file held)."""
+    import reference.exudyn_run as er
+    from sadacs.results import SimulationResult
+
+    t = np.linspace(0.0, 0.3, 4)
+    partial = SimulationResult(t, ["hinge.shoulder.angle2"], np.c_[0.1 * t], {}, [])
+
+    def failing(*a, **k):
+        raise er.ReferenceFailed("hub-plate: Exudyn reference failed at step 0.001 s after t = 0.3 s "
+                                 "(see the partial table)", partial)
+    monkeypatch.setattr(er, "run_reference", failing)
+    out = tmp_path / "ref.csv"
+    rc = main(["reference", HUB, "--variant", "ci", "-q", "-o", str(out)])
+    assert rc == 3 and not out.exists()
+    err = capsys.readouterr().err
+    assert "failed at step" in err and "INCOMPLETE reference" in err and "Traceback" not in err
+    part = pd.read_csv(tmp_path / "ref.incomplete.csv")
+    assert list(part.columns) == ["t", "hinge.shoulder.angle2"] and part["t"].iloc[-1] == pytest.approx(0.3)

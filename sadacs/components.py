@@ -458,6 +458,13 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str, node_ids=None
     return out
 
 
+#: an M whose pivot falls below this fraction of its diagonal entry is singular to rounding
+#: (consistent and lumped mass matrices of sound meshes: ratios above ~1e-4)
+MASS_PIVOT_TOL = 1e-10
+_SWAP_HINT = ("; or the mass and stiffness given the other way round (a free-free K is singular: its six "
+              "rigid motions)")
+
+
 def _check_positive_definite(M, where: str) -> None:
     """M symmetric positive definite: a symmetric-mode LU without row interchanges is M's
     L D L^T (P M P^T = L D L^T), whose pivots have M's inertia (Sylvester's law)."""
@@ -469,7 +476,7 @@ def _check_positive_definite(M, where: str) -> None:
         symmetric = bool(np.array_equal(lu.perm_r, lu.perm_c))
     except RuntimeError:            # exactly singular
         raise ValueError(f"{where}: M is singular, not positive definite (a DOF without mass? "
-                         f"with 6 DOF per node every node needs rotary inertia)") from None
+                         f"with 6 DOF per node every node needs rotary inertia){_SWAP_HINT}") from None
     if not symmetric:               # pivoting happened: decide on the eigenvalues
         if n > 6000:
             lo = float(spla.eigsh(M, k=1, which="SA", return_eigenvectors=False)[0])
@@ -480,10 +487,21 @@ def _check_positive_definite(M, where: str) -> None:
     else:
         bad = bool(np.any(piv <= 0))
         detail = f"{int(np.sum(piv <= 0))} non-positive pivot(s) of {n}"
+        if not bad:
+            # a singular M (a free-free K given as M: its rigid motions) keeps positive pivots of
+            # rounding size; a pivot is at most its diagonal entry (a Schur complement of an SPD
+            # matrix), so compare each with its own
+            diag = M.diagonal()[lu.perm_c.argsort()]
+            ratio = piv / np.where(diag > 0, diag, np.inf)
+            k = int(np.sum(ratio < MASS_PIVOT_TOL))
+            if k:
+                raise ValueError(
+                    f"{where}: M is singular to rounding ({k} pivot(s) below {MASS_PIVOT_TOL:g} of their "
+                    f"diagonal entries, the smallest {float(ratio.min()):.2g}): a DOF without mass?{_SWAP_HINT}")
     if bad:
         raise ValueError(f"{where}: M is not positive definite ({detail}): a DOF without mass? (with 6 "
                          f"DOF per node every node needs rotary inertia; a lumped M with zero rotary "
-                         f"inertia is not accepted)")
+                         f"inertia is not accepted){_SWAP_HINT}")
 
 
 def _lowest_eigenvalues(K, M, k: int, tau: float) -> np.ndarray:

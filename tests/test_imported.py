@@ -208,9 +208,26 @@ def test_three_dof_matrices_equal_the_box_component(tmp_path):
     assert np.allclose(imp.sensor_maps, ref.sensor_maps, atol=1e-10 * np.abs(ref.sensor_maps).max())
 
 
+def test_swapped_solid_matrices_are_refused_as_a_singular_mass(tmp_path):
+    """The plate's hex27 M and K written the wrong way round are refused as a mass matrix that is
+    not positive definite, with the hint. (K's six rigid motions give pivots of rounding size;
+    where they came out positive, a sign test of the pivots let them through to a LAPACK error
+    in the first eigensolution: a user's solid model did. Their size is now compared with the
+    diagonal too.)"""
+    box = load_scenario("comparisons/scenarios/hub-plate.toml", variant="ci")
+    comp = fe_component("plate", box)
+    write_model(tmp_path, comp.nodes, comp.K, comp.M, tag="plate")           # swapped
+    text = 'name = "plate-swapped"\n' + plate_matrices_toml(4) + '[[bodies]]\nname = "panel"\ncomponent = "plate"\n'
+    (tmp_path / "s.toml").write_text(text)
+    with pytest.raises(ValueError, match=r"plate.mass: M is .*given the other way round"):
+        build_system(load_scenario(tmp_path / "s.toml"), cache_dir=False)
+
+
 @pytest.mark.parametrize("case, message", [
     ("unsymmetric", "not symmetric"),
     ("lumped_no_rotary", "not positive definite"),
+    ("swapped", "mass: M is singular.*other way round"),
+    ("singular_to_rounding", r"mass: M is singular to rounding \(6 pivot"),
     ("grounded", "grounded"),
     ("mechanism", "mechanism"),
     ("wrong_coordinates", "not in K's null space"),
@@ -232,6 +249,10 @@ def test_bad_models_are_refused_with_the_reason(tmp_path, case, message):
         d = np.zeros(6 * n)
         d[0::6] = d[1::6] = d[2::6] = RHO * A * L / n
         M = sp.diags(d)
+    elif case == "swapped":            # the mass and stiffness files given the other way round
+        M, K = K, M
+    elif case == "singular_to_rounding":   # K as M, its rigid motions' pivots positive rounding
+        M, K = K + 1e-13 * sp.diags(K.diagonal()), M
     elif case == "grounded":
         K = K.tolil()
         K[2, 2] += 1e3

@@ -486,11 +486,21 @@ def linearize(sim: Simulator) -> LinearModel:
         By, Be = R.T @ Bx, S.T @ Bx
         CR, CS = Cx @ R, Cx @ S
         Dx = fb.D @ U
+        # eq 23 in the springs' loop, as the loop closes it: the flexible gimbal angle the RB's
+        # springs see includes the residual D u of every input, the springs' own rigid-angle torque
+        # -k theta - c theta_dot among them (the FB's input). So the RB gets -k D (u + sp): a
+        # softer spring, -k D_tt k (the series flexibility of the truncated modes, to first
+        # order), a damping term -k D_tt c and the inputs' -k D u. Without it a sprung axis's mode
+        # was the retained modes' alone (hub-plate, 3000 N m/rad: 2.272 Hz against 2.192 Hz of
+        # the system modes and of the simulated response)
+        Dsp = fb.D[:, :nf]                       # residual of the free-axis torque inputs
+        Dtt = Dsp[:nf]                           # on the flexible angles of the free axes
         Mx_inv_B = np.linalg.solve(merged.M, Bx)
         in_scale = np.sqrt(np.maximum(np.einsum("ij,ij->j", Bx, Mx_inv_B), 0.0))
     else:
         r = 0
         merged = None
+        Dsp = Dtt = None
         Kyy = np.zeros((n_r, n_r))
         Cyy = np.zeros((n_r, n_r))
         for i in range(nf):
@@ -521,6 +531,12 @@ def linearize(sim: Simulator) -> LinearModel:
     Cyy[c_free, :] = 0.0
     Cyy[:, c_free] = 0.0
     Cye[c_free, :] = 0.0
+    if Dtt is not None and np.any(sim.k_axis):
+        kk, cc = sim.k_axis, sim.c_axis
+        Kyy[6:, 6:] -= kk[:, None] * Dtt * kk[None, :]
+        Cyy[6:, 6:] -= kk[:, None] * Dtt * cc[None, :]
+        By = By.copy()
+        By[6:] -= kk[:, None] * Dx[:nf]
     n = n_r + r
     Mt = np.zeros((n, n))
     Mt[:n_r, :n_r] = Mrb
@@ -536,14 +552,20 @@ def linearize(sim: Simulator) -> LinearModel:
     out_rows, out_names, D_rows, x_rows = [], [], [], []
     kin = rb.forward_kinematics(sim.packed, q0)
 
-    def add(name, disp_row, rate=False, d_row=None, x_row=None):
+    def add(name, disp_row, rate=False, d_row=None, x_row=None, d_spring=None):
         """One output: its row on (y, eta) (on their rates if ``rate``), its D row and, for
-        the mass-metric size, its row on the merged coordinates if it has one."""
+        the mass-metric size, its row on the merged coordinates if it has one. ``d_spring``:
+        the output's residual of the free-axis torques (a displacement output's D u includes the
+        springs' and dampers' -k theta - c theta_dot on the rigid angles, as the loop feeds them
+        to the FB; a rate output has no D term here, as for the loads)."""
         row = np.zeros(2 * n)
         if rate:
             row[n:] = disp_row
         else:
             row[:n] = disp_row
+            if d_spring is not None:
+                row[6:n_r] -= d_spring * sim.k_axis
+                row[n + 6:n + n_r] -= d_spring * sim.c_axis
         out_rows.append(row)
         out_names.append(name)
         D_rows.append(np.zeros(m) if d_row is None or rate else d_row)
@@ -571,7 +593,8 @@ def linearize(sim: Simulator) -> LinearModel:
                 continue
             if CS is not None:
                 row[n_r:] = CS[i]
-            add(ch, row, kind == "rate", None if Dx is None else Dx[i], None if CS is None else Cx[i])
+            add(ch, row, kind == "rate", None if Dx is None else Dx[i], None if CS is None else Cx[i],
+                None if Dsp is None else Dsp[i])
         elif chan.kind == "sensor":
             if CR is None:       # rigid scene: sensors move rigidly with their body; disp is zero
                 b = s.body_index(chan.owner)
@@ -598,13 +621,14 @@ def linearize(sim: Simulator) -> LinearModel:
                 for k, ax in enumerate("xyz"):
                     # rigid motions give no elastic displacement: C_out R = 0 analytically
                     row = np.concatenate([np.zeros(n_r), CS[r0 + k]])
-                    add(f"{ch}.{ax}", row, d_row=Dx[r0 + k], x_row=Cx[r0 + k])
+                    add(f"{ch}.{ax}", row, d_row=Dx[r0 + k], x_row=Cx[r0 + k], d_spring=Dsp[r0 + k])
             else:
                 r0 = sim.sensor_rows[key] + (0 if chan.quantity == "pos" else 3)
                 blk = np.hstack([CR[r0:r0 + 3], CS[r0:r0 + 3]])
                 dblk = Dx[r0:r0 + 3]
                 for k, ax in enumerate("xyz"):
-                    add(f"{ch}.{ax}", Rb[k] @ blk, d_row=Rb[k] @ dblk, x_row=Rb[k] @ Cx[r0:r0 + 3])
+                    add(f"{ch}.{ax}", Rb[k] @ blk, d_row=Rb[k] @ dblk, x_row=Rb[k] @ Cx[r0:r0 + 3],
+                        d_spring=Rb[k] @ Dsp[r0:r0 + 3])
         elif chan.kind == "body":
             kb = sim.pos[s.body_index(chan.owner)]
             Tw = _body_twist_jacobian(sim, kb)

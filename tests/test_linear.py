@@ -95,6 +95,26 @@ def test_poles_are_system_modes_and_rigid_double_integrators(model):
         np.testing.assert_allclose(sim.fb.zeta, sc.solver.modal_damping, rtol=1e-12)
 
 
+def test_a_sprung_axis_sees_the_residual_flexibility():
+    """A gimbal spring acts through the flexible angle the loop computes, eq 23 included: its
+    torque -k theta_rigid is an input of the FB, whose residual D softens the spring (the
+    truncated modes in series). So the sprung axis's pole is the system mode with the spring
+    (all modes) to the first order of that series flexibility, with the residual on: 2.19188 Hz
+    on hub-plate (ci) with 3000 N m/rad, as the simulated response's 2.1919 Hz; the retained
+    modes alone give 2.2717 Hz, which linearize reported with the residual on as well until it
+    closed the springs' loop through D."""
+    spring = "hinges.shoulder.stiffness=[0.0,3000.0,0.0]"
+    sc = load_scenario(HUB_PLATE, [spring], "ci")
+    s = build_system(sc)
+    physical = system_modes(merge(s, springs=True), s).hz[0]         # the spring axis's mode
+    got = {}
+    for resid in ("true", "false"):
+        lm = linearize(Simulator(load_scenario(HUB_PLATE, [spring, f"solver.residual={resid}"], "ci")))
+        got[resid] = hz(lm.poles())[0]
+    assert got["true"] == pytest.approx(physical, rel=2e-4)
+    assert got["false"] / physical - 1 > 0.03                          # the retained modes alone
+
+
 @pytest.mark.parametrize("J", [0.1, 1.0, 10.0])
 def test_hub_beam_poles_and_zeros(J):
     """Poles of the hub-beam system follow its frequency equation (ratio to the clamped FE

@@ -318,6 +318,16 @@ def cmd_sweep(args) -> int:
                 resuming = journal is not None and journal.exists() and Path(args.output).exists()
                 checked_output(args.output, (".csv", ".parquet"), args.file, args.force or resuming)
             s = Sweep(args.file, vary, args.overrides, args.variant, journal=journal, force=args.force, log=say)
+            if s.foreign:
+                # this sweep would overwrite the output and delete the journal once complete: the
+                # other sweep's finished points would be lost with it
+                n, jp = s.foreign, s.journal.path
+                s.close()
+                s = None
+                raise ValueError(f"journal {jp} holds {n} finished point(s) of another sweep (another --vary "
+                                 f"or --set), which this one would discard when it completes: rerun that "
+                                 f"sweep's command to finish it, give this one another -o or --journal, or "
+                                 f"pass --force to discard them")
         except KeyboardInterrupt:
             say("sweep: interrupted before any point ran")
             return 130

@@ -34,7 +34,10 @@ Resume. A sweep given an existing journal runs only the points whose digest is n
 returns the table of every point in the original point order. A point recorded as failed
 (``status = "failed: ..."``: the run left its physics) is a result, kept, not rerun; pass
 ``force`` (``--force``) to run everything again. Journal lines of points that are not in this
-sweep (another ``--vary`` or ``--set``) are ignored, with a message. A journal made from other
+sweep (another ``--vary`` or ``--set``) are ignored by :class:`Sweep`, with a message (it
+counts them: ``foreign``); the command line refuses such a journal unless ``--force`` (completing
+this sweep would delete the journal with them). A sweep that adds values to a ``--vary`` has
+none: it resumes. A journal made from other
 content of the scenario file, another variant or other content of a file the scenario reads is
 refused (:class:`JournalMismatch`, a ``ValueError``: exit code 2) unless ``force``, which
 discards it and starts over. A file that is not a sweep journal is never overwritten, even with
@@ -406,6 +409,7 @@ class Sweep:
         self._critical = self._sigint_pending = False
         self._prev_handler = signal.default_int_handler
         self.journal = None
+        self.foreign = 0            # finished points in the journal that are not in this sweep
         if journal is not None:
             files = {}
             for f in files_per_point:
@@ -422,6 +426,7 @@ class Sweep:
                     self.rows[i] = self.journal.entries[d]["row"]
             self.resumed = len(self.rows)
             foreign = sum(1 for d in self.journal.entries if d not in mine)
+            self.foreign = foreign
             if foreign:
                 self.log(f"sweep: journal {self.journal.path}: ignored {foreign} point(s) that are not in "
                          f"this sweep (another --vary or --set)")

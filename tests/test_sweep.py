@@ -221,6 +221,24 @@ def test_a_journal_of_other_scenario_content_or_variant_is_refused_unless_force(
     assert journal.read_text() == "precious,data\n1,2\n"
 
 
+def test_the_cli_refuses_a_journal_holding_another_sweeps_points_unless_force(tmp_path, capsys):
+    """A journal with finished points of another sweep (another --set here) is not reused by
+    the command line: completing this sweep would overwrite the output and delete the journal,
+    and the other sweep's points with it (a newcomer lost 22 of 24 interrupted points so)."""
+    from sadacs.cli import main
+    journal = tmp_path / "j.jsonl"
+    vary = parse_vary(["loads.0.profile.peak=[10.0, 20.0]"])
+    sweep(HUB_PLATE, vary, FAST, "ci", progress=False, journal=journal)        # the other sweep's
+    out = tmp_path / "o.csv"
+    argv = ["sweep", str(HUB_PLATE), "--variant", "ci", "--set", FAST[0], "--set", "solver.cutoff_hz=20.0",
+            "--vary", "loads.0.profile.peak=[10.0, 20.0]", "-o", str(out), "--journal", str(journal), "-q"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "holds 2 finished point(s) of another sweep" in err and "--force" in err
+    assert not out.exists() and len(_points_in(journal)) == 2               # nothing touched
+    assert main(argv + ["--force"]) == 0 and len(pd.read_csv(out)) == 2
+
+
 def test_resume_keeps_failed_points_ignores_foreign_ones_and_drops_a_torn_line(tmp_path, capsys):
     journal = tmp_path / "j.jsonl"
     msgs = []

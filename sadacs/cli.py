@@ -277,7 +277,7 @@ def cmd_sweep(args) -> int:
         if args.output and len(df):
             write_table(df, Path(args.output))
         elif not args.output:
-            print(df.to_csv(index=False, float_format="%.6g") if len(df) else "", end="", flush=True)
+            print(df.to_csv(index=False, float_format="%.12g") if len(df) else "", end="", flush=True)
         if complete:
             s.close(remove_journal=True)
             runs = f"{len(df)} runs" + (f" ({s.resumed} from the journal, {s.ran} run now)" if s.resumed else "")

@@ -65,6 +65,7 @@ Hinges (the Euler angles are ``E = Rot(a1, th1) Rot(a2, th2) Rot(a3, th3)``, ``s
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -130,6 +131,27 @@ def make_fem_interface(nodes: np.ndarray, M, K):
     return fem
 
 
+@contextlib.contextmanager
+def _seeded_eigsh(seed: int = 0):
+    """Exudyn's HCB modes call scipy's ``eigsh`` without a start vector, and scipy then draws
+    one from fresh OS entropy: the modes' signs, and their rotation within near-repeated pairs,
+    changed from process to process (paper-tree-slew's ci wing: a mode of opposite sign; the
+    reference's outputs then differed at its Newton tolerance, ~1e-6 of a channel's range). The
+    same space either way; with a fixed generator the reference is reproducible bit for bit."""
+    import scipy.sparse.linalg as spla
+    original = spla.eigsh
+
+    def eigsh(*args, **kw):
+        if kw.get("v0") is None and kw.get("rng") is None:
+            kw["rng"] = np.random.default_rng(seed)
+        return original(*args, **kw)
+    spla.eigsh = eigsh
+    try:
+        yield
+    finally:
+        spla.eigsh = original
+
+
 def exudyn_component_modes(comp: FEComponent, reference: int | str = 0, n_modes: int | None = None,
                            origin=None, use_sparse_solver: bool = True) -> ExudynComponentModes:
     """Exudyn HCB modes (RBE2, ``excludeRigidBodyMotion=True``) of ``comp``.
@@ -156,10 +178,11 @@ def exudyn_component_modes(comp: FEComponent, reference: int | str = 0, n_modes:
     fem = make_fem_interface(comp.nodes - origin, comp.M, comp.K)
     bnodes = tuple(np.asarray(comp.interfaces[i].nodes, dtype=np.int64) for i in order)
     t0 = time.perf_counter()
-    fem.ComputeHurtyCraigBamptonModes(
-        boundaryNodesList=[list(map(int, b)) for b in bnodes], nEigenModes=n_eig,
-        useSparseSolver=use_sparse_solver, computationMode=exu.FEM.HCBstaticModeSelection.RBE2,
-        excludeRigidBodyMotion=True, timerTreshold=10**12)   # (Exudyn's spelling) no timer prints
+    with _seeded_eigsh():
+        fem.ComputeHurtyCraigBamptonModes(
+            boundaryNodesList=[list(map(int, b)) for b in bnodes], nEigenModes=n_eig,
+            useSparseSolver=use_sparse_solver, computationMode=exu.FEM.HCBstaticModeSelection.RBE2,
+            excludeRigidBodyMotion=True, timerTreshold=10**12)   # (Exudyn's spelling) no timer prints
     seconds = time.perf_counter() - t0
     n_static = 6 * (len(order) - 1)
     B = fem.modeBasis["matrix"]

@@ -117,3 +117,28 @@ def test_mass_subspace_comparison_detects_difference(one_interface_plate):
     assert cmp["cosines"].min() < 0.99
     assert cmp["mac_a_in_b"].min() < 0.9999
     assert cmp["mac_b_in_a"].min() < 0.9999
+
+
+_MODES_IN_A_FRESH_PROCESS = r"""
+import sys, numpy as np
+from sadacs.scenario import load_scenario
+from reference.exudyn_model import exudyn_component_modes, fe_components
+sc = load_scenario("comparisons/scenarios/paper-tree-slew.toml", [], "ci")
+m = exudyn_component_modes(fe_components(sc)["wing"])
+np.save(sys.argv[1], np.asarray(m.fem.modeBasis["matrix"]))
+"""
+
+
+def test_the_reference_component_modes_are_the_same_in_every_process(tmp_path):
+    """Exudyn's HCB modes come from scipy's eigsh, which without a start vector draws one from
+    OS entropy: paper-tree-slew's ci wing had a mode of opposite sign from one process to the
+    next, and the reference's outputs differed at its Newton tolerance. With the start seeded
+    (``exudyn_model._seeded_eigsh``) two processes give the same basis bit for bit."""
+    import subprocess
+    import sys
+    files = [tmp_path / f"b{i}.npy" for i in range(2)]
+    for f in files:
+        subprocess.run([sys.executable, "-c", _MODES_IN_A_FRESH_PROCESS, str(f)], check=True,
+                       cwd=Path(__file__).resolve().parent.parent, capture_output=True)
+    a, b = (np.load(f) for f in files)
+    assert a.shape == b.shape and np.array_equal(a, b)

@@ -434,8 +434,14 @@ class LinearModel:
         return self.pair(i, j, tol).zeros
 
     def to_control(self):
+        """The model as a python-control ``StateSpace``. Its signal names are the inputs' and
+        outputs' names with ``.`` written ``_`` (python-control refuses dots in signal names:
+        ``hinge.shoulder.torque2`` is ``hinge_shoulder_torque2``); :attr:`inputs` and
+        :attr:`outputs` keep the originals, in the same order."""
         import control
-        return control.ss(self.A, self.B, self.C, self.D, inputs=self.inputs, outputs=self.outputs)
+        name = lambda n: n.replace(".", "_")  # noqa: E731
+        return control.ss(self.A, self.B, self.C, self.D, inputs=[name(n) for n in self.inputs],
+                          outputs=[name(n) for n in self.outputs])
 
 
 def _sorted(z) -> np.ndarray:

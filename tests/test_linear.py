@@ -290,3 +290,16 @@ def test_attitude_outputs_are_the_small_rotation_vector():
         fd = Rotation.from_matrix(R1 @ R0.T).as_rotvec() / h
         np.testing.assert_allclose(P[:, theta], fd, atol=1e-8)
         np.testing.assert_allclose(P[:, theta], [0, 1, 0] if b == "panel" else [0, 0, 0], atol=1e-8)
+
+
+def test_to_control_gives_python_control_the_same_system():
+    """``to_control()`` (the README's API) builds a python-control StateSpace: same matrices, same
+    DC-free response, the signal names with '.' written '_' (python-control refuses dots; the
+    call failed on every scene before)."""
+    control = pytest.importorskip("control")
+    _, _, lm, _ = hub_plate_ci()
+    sys_ = lm.to_control()
+    assert sys_.ninputs == len(lm.inputs) and sys_.noutputs == len(lm.outputs)
+    assert sys_.input_labels[0] == lm.inputs[0].replace(".", "_")
+    s = 7.0j
+    np.testing.assert_allclose(sys_(s), transfer_ss(lm, s), rtol=1e-12, atol=0)

@@ -40,6 +40,14 @@ def cmd_reference(args) -> int:
     write_table(ref.result.to_frame(), out)
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
            if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")
+    auto = ref.counters.get("auto")
+    if auto:
+        steps = ", ".join(f"{e['step']:.4g} s" + ("" if e["change"] is None else f" (change {e['change']:.3g})")
+                          for e in auto)
+        verdict = ("converged" if ref.counters.get("auto_converged") else
+                   f"NOT converged: reference.min_step = {sc.reference.min_step:g} s reached")
+        print(f"{sc.name}: step \"auto\": {steps}; tolerance {ref.counters.get('auto_tolerance'):g}, {verdict}",
+              file=sys.stderr)
     print(f"{sc.name}: Exudyn reference, step {ref.step:g} s, {how} -> {out}", file=sys.stderr)
     return 0
 

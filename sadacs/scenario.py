@@ -981,6 +981,10 @@ def check_limits(sc: Scenario, clip_modes: bool = True) -> list[str]:
         if r.min_step > r.step * (1 + _STEP_SLACK):
             out.append(f"reference.min_step: {r.min_step:g} s is larger than reference.step = {r.step:g} s; "
                        f"step refinement starts at reference.step and halves it down to min_step")
+    elif r.min_step > h / 8 * (1 + _STEP_SLACK):
+        out.append(f"reference.min_step: {r.min_step:g} s leaves \"auto\" no refinement: it starts at "
+                   f"solver.step / 4 = {h / 4:g} s and needs at least one halving (to {h / 8:g} s) to measure a "
+                   f"change; give a reference.min_step <= {h / 8:g} s")
     for cname, c in sc.components.items():
         if not isinstance(c, BoxComponent):
             continue

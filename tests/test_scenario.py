@@ -288,6 +288,14 @@ def test_duration_not_a_whole_number_of_steps():
     assert round(sc.solver.duration / sc.solver.step) == 100
 
 
+def test_auto_reference_needs_room_to_refine():
+    # "auto" starts at solver.step / 4 and halves: a min_step above its first halving left one run
+    # and a raw warning ("last change None")
+    refuse_set(['reference.step="auto"', "reference.min_step=0.01"], "reference.min_step", '"auto"',
+               "<= 0.000625 s")
+    load_scenario(HUB_PLATE, ['reference.step="auto"'], "ci")
+
+
 def test_reference_step_longer_than_solver_step():
     refuse_set(["reference.step=0.01"], "reference.step: 0.01 s is longer than solver.step = 0.005 s")
     load_scenario(HUB_PLATE, ["reference.step=0.005"])

@@ -198,6 +198,7 @@ def cmd_simulate(args) -> int:
         log = log or out.with_name(f"{out.stem}.incomplete.json")
         _write_json(log, {"complete": False, "failure": {"time": e.time, "where": e.where, "cause": e.cause},
                           "counters": e.partial.counters, "updates": e.partial.updates,
+                          "warnings": e.partial.warnings,
                           "sampled_loop": stability.to_dict() if stability else None})
         print(f"error: {e}", file=sys.stderr)
         print(f"{sc.name}: INCOMPLETE run: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)

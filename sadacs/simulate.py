@@ -83,11 +83,15 @@ MOMENTUM_EVERY = 16
 ENERGY_GROWTH = 0.05
 #: validity envelope (warnings, not failures): the method has no geometric stiffening or
 #: centrifugal softening, so its error grows with the angular rate of a flexible body over its
-#: first flexible frequency. Calibrated on the spin-up beam (ci, spin rate W = 1..8 rad/s against
-#: the geometrically exact beam; comparisons/stress, reports/stress.md): flexible-part error of
-#: the tip 0.021 (W = 1, ratio 0.058; a rate-independent floor of the ci mesh), 0.028 (ratio
-#: 0.231), 0.0503 (0.347), 0.0835 (0.462): it passes 5 % at a ratio of 0.346. The warning starts
-#: a little before, at 0.3 (error ~4 %)
+#: first flexible frequency. The ratio is the largest rate the run reached over the lowest
+#: frequency of the FB's modes (those of the time loop, every free axis among the rigid motions:
+#: on the spin-up beam 9.8 rad/s, the beam on a free hub, where the beam clamped to a held hub
+#: has 3.79 rad/s). Calibrated on the spin-up beam (ci: 8 s of the 15 s spin-up, so the rate
+#: reaches 0.57 of the commanded W = 1..8 rad/s; against the geometrically exact beam;
+#: comparisons/stress, reports/stress.md): flexible-part error of the tip 0.021 (ratio 0.058; a
+#: rate-independent floor of the ci mesh), 0.028 (ratio 0.231), 0.0503 (0.347), 0.0835 (0.462):
+#: it passes 5 % at a ratio of 0.346. The warning starts a little before, at 0.3 (error ~4 %). A
+#: run that fails beyond it says so in its failure.
 ENVELOPE_RATE_RATIO = 0.3
 #: flexible models kept in a shared (sweep) mode cache, oldest dropped first
 SHARED_MODES_MAX = 64
@@ -295,9 +299,24 @@ class Simulator(Scene):
         w1_min = float(fb.omega[0]) if fb is not None and fb.r else np.inf
         fast = self._kernel_plan(watch, mom, P_env) if loop == "compiled" else None
 
+        def envelope():
+            if P_env is None:
+                return None
+            return {"max_body_rate": float(env_acc[0]), "first_flexible_hz": w1_min / (2 * np.pi),
+                    "rate_ratio": float(env_acc[0]) / w1_min if np.isfinite(w1_min) else 0.0,
+                    "flex_rotation_rad": float(env_acc[1])}
+
         def failed(k_good, t, where, cause):
+            # a run beyond the method's validity envelope when it failed says so: that is then the
+            # likely cause (the spin-up beam past its first frequency diverges without stiffening)
+            env = envelope()
+            warn = self.envelope_warnings(env)
+            if warn:
+                cause = cause + ". Before this, the run had left the method's validity envelope: " + "; ".join(warn)
+            counters = dict(self.counters)
+            counters["envelope"] = env
             part = SimulationResult(times[:k_good + 1], list(self.columns), out[:k_good + 1].copy(),
-                                    dict(self.counters), list(updates))
+                                    counters, list(updates), warn)
             return SimulationFailed(f"{sc.name}: the run stopped at t = {t:.6g} s ({where}): {cause}",
                                     float(t), where, cause, part)
 
@@ -472,11 +491,7 @@ class Simulator(Scene):
             bar.close()
         self.counters["loop_s"] = time.perf_counter() - t_start
         self.final_state = {"q": q, "v": v, "eta": eta, "etad": etad, "fb": fb}
-        env = None
-        if P_env is not None:
-            env = {"max_body_rate": float(env_acc[0]), "first_flexible_hz": w1_min / (2 * np.pi),
-                   "rate_ratio": float(env_acc[0]) / w1_min if np.isfinite(w1_min) else 0.0,
-                   "flex_rotation_rad": float(env_acc[1])}
+        env = envelope()
         counters = dict(self.counters)
         counters["envelope"] = env
         return SimulationResult(times, list(self.columns), out, counters, updates,

@@ -109,6 +109,19 @@ def test_monitor_warns_outside_the_envelope_and_not_inside():
     assert quiet.warnings == [] and quiet.counters["envelope"]["rate_ratio"] < 0.1 * ENVELOPE_RATE_RATIO
 
 
+def test_a_run_that_fails_beyond_the_envelope_says_so(tmp_path, capsys):
+    """The spin-up beam at W = 10 rad/s stops on its elastic deflection (1 m, a tenth of the
+    beam) at t = 6.6 s, past the rate where the method's missing stiffening matters: the
+    failure names the envelope as well (it blamed only loads and steps) and the incomplete log
+    keeps the warning and counters.envelope."""
+    rc, out = run_cli(tmp_path, "comparisons/scenarios/spin-up-beam.toml", "controllers.spin.command.rate=10.0")
+    assert rc == 3
+    err = capsys.readouterr().err
+    assert "elastic deflection" in err and "left the method's validity envelope" in err
+    log = json.loads((tmp_path / "run.incomplete.json").read_text())
+    assert log["warnings"] and log["counters"]["envelope"]["rate_ratio"] > 0.3
+
+
 def test_mode_cache_wraps_angles_by_a_turn():
     """The merged model depends on the angles through rotations only: a configuration a turn
     away is a cache hit, not another eigensolution (9 turns cost 545 before)."""
@@ -167,3 +180,23 @@ def test_a_failed_reference_keeps_its_partial_table(tmp_path, capsys, monkeypatc
     assert "failed at step" in err and "INCOMPLETE reference" in err and "Traceback" not in err
     part = pd.read_csv(tmp_path / "ref.incomplete.csv")
     assert list(part.columns) == ["t", "hinge.shoulder.angle2"] and part["t"].iloc[-1] == pytest.approx(0.3)
+
+
+def test_reference_auto_says_its_steps_and_whether_it_converged(tmp_path, capsys, monkeypatch):
+    """``sadacs reference`` with ``step = "auto"`` lists the refinement (each step and the
+    outputs' change) and says whether it converged; it printed only the final step."""
+    from types import SimpleNamespace
+
+    import reference.exudyn_run as er
+    from sadacs.results import SimulationResult
+
+    t = np.linspace(0.0, 0.3, 4)
+    log = [{"step": 1.25e-3, "change": None}, {"step": 6.25e-4, "change": 4e-3}, {"step": 3.125e-4, "change": 8e-4}]
+    run = SimpleNamespace(result=SimulationResult(t, ["hinge.shoulder.angle2"], np.c_[t], {}, []), step=3.125e-4,
+                          wall_s=1.0, counters={"auto": log, "auto_converged": True, "auto_tolerance": 1e-3})
+    monkeypatch.setattr(er, "run_reference", lambda *a, **k: run)
+    assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "r.csv"),
+                 "--set", 'reference.step="auto"']) == 0
+    err = capsys.readouterr().err
+    assert '"auto": 0.00125 s, 0.000625 s (change 0.004), 0.0003125 s (change 0.0008)' in err
+    assert "tolerance 0.001, converged" in err

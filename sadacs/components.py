@@ -449,7 +449,10 @@ def check_fe_matrices(M, K, nodes, dofs_per_node: int, where: str, node_ids=None
     hz = np.sqrt(np.maximum(lam, 0)) / (2 * np.pi)
     if lam[0] < -noise:
         raise ValueError(f"{where}.stiffness: K is not positive semi-definite (lowest eigenvalue {lam[0]:.4g} "
-                         f"(rad/s)^2, beyond the rounding level {noise:.3g} of its rigid motions)")
+                         f"(rad/s)^2, beyond the rounding level {noise:.3g} of its rigid motions). If the "
+                         f"model is sound, its file may carry too few digits for its conditioning (thin or "
+                         f"slender solids need more than 11 significant digits): write M and K at full "
+                         f"precision (17 digits; NASTRAN: OP4 ascii or binary rather than a DMIG punch)")
     n_zero = int(np.sum(lam <= noise))
     lows = np.round(hz[:min(len(hz), max(n_zero, 6) + 1)], 6).tolist()
     if n_zero > 6:

@@ -716,6 +716,12 @@ def _set(raw: dict, parts: list[str], value) -> None:
             elif isinstance(node, dict):
                 if last:
                     node[part] = value
+                elif part not in node and parts[depth + 1].lstrip("-").isdigit():
+                    # an element of an array the file leaves at its default: there is no array to
+                    # index (it would become a table, refused as "expected an array")
+                    raise ScenarioError(
+                        f"--set {key}: {path} is not given in the file (it has its default), so one of "
+                        f"its elements cannot be set alone: give the whole array, e.g. --set {path}=[...]")
                 else:
                     node = node.setdefault(part, {})
             else:

@@ -288,6 +288,14 @@ def test_duration_not_a_whole_number_of_steps():
     assert round(sc.solver.duration / sc.solver.step) == 100
 
 
+def test_an_element_of_an_array_is_set_where_the_file_has_the_array():
+    sc = load_scenario(HUB_PLATE, ["hinges.shoulder.angles.1=0.5"])      # the file gives angles
+    assert sc.hinges[0].angles[1] == 0.5
+    # the root's position is left at its default: no array to index; the message says what to do
+    refuse_set(["bodies.0.position.2=1.0"], "bodies.0.position is not given in the file",
+               "--set bodies.0.position=[...]")
+
+
 def test_auto_reference_needs_room_to_refine():
     # "auto" starts at solver.step / 4 and halves: a min_step above its first halving left one run
     # and a raw warning ("last change None")

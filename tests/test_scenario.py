@@ -307,7 +307,8 @@ def test_auto_reference_needs_room_to_refine():
 def test_reference_step_longer_than_solver_step():
     refuse_set(["reference.step=0.01"], "reference.step: 0.01 s is longer than solver.step = 0.005 s")
     load_scenario(HUB_PLATE, ["reference.step=0.005"])
-    load_scenario(HUB_PLATE, ['reference.step="auto"', "reference.min_step=0.01"])
+    # "auto" starts at solver.step / 4: a min_step above reference.step's default is fine there
+    load_scenario(HUB_PLATE, ['reference.step="auto"', "reference.min_step=5e-4"])
 
 
 def test_min_step_above_reference_step():

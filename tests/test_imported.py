@@ -511,3 +511,19 @@ def test_matrices_written_with_nine_digits_are_accepted(tmp_path):
     rc = build_system(load_scenario(beam_scenario(tmp_path, len(nodes), modes=3)), cache_dir=False).comps[0]
     f1 = bending_hz(BETA_L[0], IY)
     assert rc.fixed_interface_hz[0] == pytest.approx(f1, rel=1e-4)
+
+
+def test_compare_refuses_a_six_dof_model_before_any_run(tmp_path, monkeypatch, capsys):
+    """The Exudyn reference floats solid models only (3 DOF per node): ``sadacs compare`` on a
+    6-DOF frame model exits 2 with the reason before the rigid baseline or the fast solver runs
+    (it ran both first)."""
+    import comparisons.compare as cmp
+    from comparisons.cli import main
+
+    nodes, M, K = frame_beam(10)
+    write_model(tmp_path, nodes, sp.csr_matrix(M), sp.csr_matrix(K))
+    path = beam_scenario(tmp_path, len(nodes), modes=2)
+    ran = []
+    monkeypatch.setattr(cmp, "rigid_response", lambda *a, **k: ran.append(1) or (_ for _ in ()).throw(AssertionError))
+    assert main(["compare", str(path), "--out", str(tmp_path / "cmp"), "-q"]) == 2
+    assert "6 DOF per node" in capsys.readouterr().err and not ran

@@ -221,7 +221,15 @@ def main(argv=None):
                 lines.append(f"| (the same levels read with errors within the truth's error bar, "
                              f"{w['truth_error_bar']:.2g}, taken as equal) | {min(spr):.0f}x - {max(spr):.0f}x "
                              f"({size} size) | reading | reports/work-precision/{d} |")
-            lines.append(line(f"sadacs front below Exudyn's on {name} ({size} size)", str(w["fast_front_below"]),
+            rng = w.get("fast_front_errors")
+            where = ""
+            if rng:
+                # the range it holds over: one level when the fast front's errors lie within the
+                # truth's error bar of each other (full-size paper-tree-slew: all at its floor)
+                one = rng[1] - rng[0] <= w["truth_error_bar"]
+                where = (f" at the one error level the fast front reaches ({rng[0]:.3g}: its errors lie within "
+                         f"the truth's bar)" if one else f" over the fast front's errors {rng[0]:.3g} - {rng[1]:.3g}")
+            lines.append(line(f"sadacs front below Exudyn's on {name} ({size} size)", str(w["fast_front_below"]) + where,
                               bool(w["fast_front_below"]), f"reports/work-precision/{d}"))
         if not found:
             lines.append(f"| matched-accuracy speedup >= {need:.0f}x on {name} | not measured | **not met** | "

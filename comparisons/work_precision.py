@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import time
 from pathlib import Path
 
@@ -106,11 +107,14 @@ def _fast_grid(sc, quick: bool):
 
 
 def _ref_grid(sc, truth_steps, quick: bool):
-    """Steps from the sample period (the largest the reference takes) down to twice the truth's."""
+    """Steps from the sample period (the largest the reference takes) down to twice the truth's,
+    each as the reference runs it: ``solver.step / ceil(solver.step / step)`` (a whole number of
+    steps per sample; a 4 ms request at a 5 ms sample runs at 2.5 ms), requests that run at one
+    step taken once (they were listed under the requested steps, one run twice)."""
     h0, hs = float(truth_steps[0]), float(sc.solver.step)
     cand = [hs, hs / 2, 4 * h0, 2 * h0, h0, h0 / 2] if not quick else [hs, 2 * h0, h0]
-    steps = sorted({round(s, 12) for s in cand if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)},
-                   reverse=True)
+    runs = {round(hs / math.ceil(hs / s * (1 - 1e-9)), 12) for s in cand}
+    steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
                          [(s, 0.9, 1e-5) for s in steps[:2]]:
         yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol}
@@ -182,6 +186,7 @@ def run(path, variant=None, overrides=(), out=None, repeats: int = 3, ref_repeat
             progress(f"  exudyn {settings}: failed")
             continue
         err = truth.error_of(r.result.to_frame())
+        settings = {**settings, "step": float(r.step)}          # the step it ran at
         points.append({"code": "exudyn", **settings, "error": err, "wall_s": float(np.median(walls)),
                        "wall_spread": float(max(walls) / min(walls)), "cold_s": float(walls[0]) if cold else np.nan,
                        "integrate_s": float(r.counters.get("integrate_s", np.nan)),
@@ -204,15 +209,19 @@ def write_outputs(out: Path, summary: dict, points: list[dict]) -> dict:
     sp = speedups(fast_front, ref_front, resolution=float(summary["truth_error_bar"]))
     below = _front_below(fast_front, ref_front)
     _figure(out / "fronts.png", ok, fast_front, ref_front, summary["truth_error_bar"], summary["scenario"])
-    summary = {**summary, "speedups": sp, "fast_front_below": below}
+    fe = [p["error"] for p in fast_front]
+    summary = {**summary, "speedups": sp, "fast_front_below": below,
+               "fast_front_errors": [float(min(fe)), float(max(fe))] if fe else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     _report(out / "report.md", summary, fast_front, ref_front, sp, below, points)
     return summary
 
 
-def rewrite(out) -> dict:
+def rewrite(out, sample_step: float | None = None) -> dict:
     """Rewrite a report folder's fronts, speedups, figure and report from its points.csv and
-    summary.json (no run)."""
+    summary.json (no run). ``sample_step``: the scene's ``solver.step``; given, the reference's
+    points are labelled with the step they ran at (``sample_step / ceil(sample_step / step)``:
+    reports written before December 22 carry the requested step)."""
     import pandas as pd
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
@@ -222,6 +231,10 @@ def rewrite(out) -> dict:
     for p in points:
         if p["code"] == "sadacs":
             p["residual"] = bool(p["residual"])
+        elif sample_step and np.isfinite(p.get("step", np.nan)):
+            p["step"] = float(sample_step / math.ceil(sample_step / p["step"] * (1 - 1e-9)))
+    if sample_step:
+        pd.DataFrame(points).to_csv(out / "points.csv", index=False, float_format="%.6g")
     keep = ("scenario", "variant", "truth_steps", "truth_error_bar", "points", "wall_s")
     return write_outputs(out, {k: summary[k] for k in keep if k in summary}, points)
 
@@ -318,7 +331,7 @@ def main(argv=None):
     ap.add_argument("--rewrite", action="store_true", help="no runs: rewrite --out's report from its points.csv")
     a = ap.parse_args(argv)
     if a.rewrite:
-        s = rewrite(a.out)
+        s = rewrite(a.out, load_scenario(a.scenario, a.sets, a.variant).solver.step)
         print(json.dumps({k: v for k, v in s.items() if k != "speedups"}, default=float))
         return 0
     s = run(a.scenario, a.variant, a.sets, a.out, a.repeats, a.ref_repeats, a.quick)

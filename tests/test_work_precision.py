@@ -75,3 +75,20 @@ def test_within_the_error_bar_errors_closer_than_it_are_equal_for_both_codes():
     # the levels are the strict reading's whatever the resolution
     assert [x["error_level"] for x in speedups(fast, ref, resolution=0.02)] == \
         [x["error_level"] for x in speedups(fast, ref)]
+
+
+def test_the_reference_grid_lists_the_steps_the_reference_runs_at():
+    """The reference integrates a whole number of steps per sample (``solver.step / ceil(solver.step
+    / step)``): the grid lists those steps, each once (hub-plate's 4 ms request ran at 2.5 ms, and
+    paper-tree-slew's 8 ms and 5 ms requests were one run listed twice)."""
+    from types import SimpleNamespace
+
+    from comparisons.work_precision import _ref_grid
+    sc = SimpleNamespace(solver=SimpleNamespace(step=0.01))
+    grid = list(_ref_grid(sc, [2e-3, 1e-3, 5e-4], quick=False))
+    steps = sorted({g["step"] for g in grid}, reverse=True)
+    # requested 10, 5, 8, 4, 2, 1 ms: 8 ms runs at 5 ms (two per sample), 4 ms at 3.33 ms (three)
+    assert steps == pytest.approx([0.01, 0.005, 0.01 / 3, 0.002, 0.001])
+    for st in steps:
+        assert abs(0.01 / st - round(0.01 / st)) < 1e-9                   # whole steps per sample
+    assert len(grid) == len({(g["step"], g["spectral_radius"], g["relative_tolerance"]) for g in grid})

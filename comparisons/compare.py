@@ -73,9 +73,15 @@ def run_fast(sc: Scenario, label="sadacs", repeats: int = 3, cache_dir=None, col
              **kw) -> Run:
     """The fast solver, ``repeats`` warm runs (reduction cache as given, filled by a first untimed
     run when ``cold``); with ``cold``, also ``repeats`` cold runs, each with an empty temporary
-    reduction cache (FE assembly and Craig-Bampton reduction included)."""
+    reduction cache (FE assembly and Craig-Bampton reduction included). The cold runs follow one
+    untimed cold run: the process's one-off costs (loading the compiled kernels of the FE,
+    merge and mode code, imports) are not a run's. The first cold run of a fresh process took
+    2.0 s on closed-loop-slew (ci), the next ones 0.09-0.18 s: with one repeat its cold speedup
+    read 2x instead of ~90x."""
     timing = {"cold": [], "warm": []}
     if cold:
+        with tempfile.TemporaryDirectory(prefix="sadacs-cold-") as tmp:
+            Simulator(sc, tmp, **kw).run(progress=False)
         for _ in range(max(1, repeats)):
             with tempfile.TemporaryDirectory(prefix="sadacs-cold-") as tmp:
                 t0 = time.perf_counter()

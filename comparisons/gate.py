@@ -56,7 +56,13 @@ THRESHOLDS = ROOT / "gate_thresholds.toml"
 BASELINE = ROOT.parent / "reports" / "gate_baseline.json"
 GATE_REPORT = ROOT.parent / "reports" / "gate.md"
 OUTPUTS = ROOT.parent / "reports" / "gate_baseline"
-COUNTERS = ("steps", "rhs_evals", "eigensolutions", "mode_updates")
+COUNTERS = ("steps", "rhs_evals", "eigensolutions", "mode_updates", "retained_modes")
+#: counters that must equal the baseline's: another number of mode updates is another solution
+#: (a threshold or trigger changed: paper-tree-slew at 15 deg had its worst column at 0.436, as
+#: without the flexible part, and passed every absolute limit), fewer retained modes another model
+#: (paper-chain4 at a 1 Hz cutoff, 0 of 52 modes, left the gated metrics unchanged); the others
+#: may fall (a cache, fewer steps) but not grow
+EXACT_COUNTERS = ("mode_updates", "retained_modes")
 REF_MARGIN = 3.0
 
 
@@ -179,7 +185,10 @@ def check(name: str, spec: dict, defaults: dict, result: dict, baseline: dict | 
         crel = float(defaults.get("counter_allowance_rel", 0.0))
         for k, old in baseline.get("counters", {}).items():
             new = result["counters"].get(k, 0)
-            if new > old * (1 + crel):
+            if k in EXACT_COUNTERS and new != old:
+                fails.append(f"{name}: counter {k} changed: old {old}, new {new} (another solution: review it, "
+                             f"then --update-baseline)")
+            elif new > old * (1 + crel):
                 fails.append(f"{name}: counter {k} regressed: old {old}, new {new}")
     return fails
 

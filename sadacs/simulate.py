@@ -494,6 +494,8 @@ class Simulator(Scene):
         env = envelope()
         counters = dict(self.counters)
         counters["envelope"] = env
+        # the modes the run integrated from its start (a mode update may keep more, never fewer)
+        counters["retained_modes"] = int(self.fb.r) if self.fb is not None else 0
         return SimulationResult(times, list(self.columns), out, counters, updates,
                                 self.envelope_warnings(env))
 

@@ -95,6 +95,21 @@ def test_gate_counts_cost_regressions(baseline):
     assert any("counter eigensolutions regressed" in m for m in log)
 
 
+def test_another_update_count_or_fewer_modes_fail_the_gate(baseline):
+    """Configuration breakages the absolute limits do not see: paper-tree-slew at a 15 deg
+    threshold (its worst column 0.166 -> 0.436, not gated: the ci truth is too coarse there) and
+    paper-chain4 at a 1 Hz cutoff (no mode retained; the residual keeps the gated metrics). The
+    update count and the retained modes must equal the baseline's."""
+    log = []
+    assert run_gate(["paper-tree-slew"], overrides=["solver.update_threshold_deg=15"], baseline_path=baseline,
+                    log=log.append) != 0
+    assert any("counter mode_updates changed" in m for m in log)
+    log.clear()
+    assert run_gate(["paper-chain4"], overrides=["solver.cutoff_hz=1"], baseline_path=baseline,
+                    log=log.append) != 0
+    assert any("counter retained_modes changed: old 6, new 0" in m for m in log)
+
+
 def test_thresholds_file_is_versioned():
     cfg = tomllib.loads(THRESHOLDS.read_text())
     assert cfg["version"] == 2 and cfg["scenarios"]

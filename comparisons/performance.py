@@ -234,14 +234,16 @@ def main(argv=None):
         if not found:
             lines.append(f"| matched-accuracy speedup >= {need:.0f}x on {name} | not measured | **not met** | "
                          f"`sadacs bench` not run |")
-    sl = ROOT / "reports" / "scale_laws.md"
+    sl = ROOT / "reports" / "scale_laws.json"
     if sl.is_file():
-        for ln in sl.read_text().splitlines():
-            cells = [c.strip() for c in ln.strip().strip("|").split("|")]
-            if cells[0] in ("bodies", "modes") and len(cells) == 5:       # the exponent table
-                e = float(cells[1].split()[0])
-                lines.append(line(f"loop cost growth exponent <= 1.2 in {cells[0]}", f"{e:.2f} (Exudyn {cells[3]})",
-                                  e <= 1.2, "reports/scale_laws.md"))
+        ex = json.loads(sl.read_text())
+        for fam in ("bodies", "modes"):
+            e = ex[fam]
+            alone = (f"; the sample loop alone {e['sample_loop_alone']:.2f}" if e.get("sample_loop_alone") is not None
+                     else "")
+            lines.append(line(f"loop cost growth exponent <= 1.2 in {fam}",
+                              f"{e['loop']:.2f}, steepest {e['loop_steepest']}{alone} (Exudyn {e['reference']:.2f})",
+                              e["loop"] <= 1.2, "reports/scale_laws.md"))
     else:
         lines.append("| loop cost growth exponent <= 1.2 in retained modes and bodies | not measured | **not met** | "
                      "`python -m comparisons.scale_laws` not run |")

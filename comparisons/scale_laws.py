@@ -73,10 +73,17 @@ def _fast(sc, repeats: int, cache_dir=None) -> dict:
     loops = []
     for _ in range(repeats):
         sim.mode_cache.clear()
-        loops.append(sim.run(progress=False).counters["loop_s"])
+        res = sim.run(progress=False)
+        loops.append(res.counters["loop_s"])
+    # the sample loop alone (no mode updates: a merge and an eigensolution each, cubic in the
+    # merged size), to tell the two apart
+    still = Simulator(sc, cache_dir, mode_updates=False)
+    still.run(progress=False)
+    bare = [still.run(progress=False).counters["loop_s"] for _ in range(repeats)]
     r = sim.fb.r if sim.fb is not None else 0
     return {"setup_s": setup, "fast_s_per_s": float(np.median(loops)) / sc.solver.duration, "retained": r,
-            "nx": sim.fb.merged.nx if sim.fb is not None else 0}
+            "nx": sim.fb.merged.nx if sim.fb is not None else 0, "mode_updates": int(res.counters["mode_updates"]),
+            "loop_only_s_per_s": float(np.median(bare)) / sc.solver.duration}
 
 
 def _reference(sc) -> tuple[float, float]:
@@ -97,8 +104,15 @@ def _reference(sc) -> tuple[float, float]:
 def exponent(x, y) -> float:
     x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
     if len(x) < 2:
-        return float("nan"), float("nan")
+        return float("nan")
     return float(np.polyfit(x, y, 1)[0])
+
+
+def local_slopes(x, y) -> np.ndarray:
+    """The slopes of log(y) on log(x) between successive sizes (a fitted exponent can hide a
+    steep last step)."""
+    x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    return np.diff(y) / np.diff(x)
 
 
 def main(argv=None):
@@ -109,25 +123,36 @@ def main(argv=None):
     ap.add_argument("--ref-max-modes", type=int, default=100,
                     help="no reference above this many modes (at 200 its Newton needs steps below 0.6 ms: many minutes)")
     ap.add_argument("--out", default="reports/scale_laws")
+    ap.add_argument("--reuse", action="store_true", help="no runs: rewrite the report from OUT.csv")
     a = ap.parse_args(argv)
     import tempfile
 
     import pandas as pd
+    if a.reuse:
+        return report(pd.read_csv(Path(a.out).with_suffix(".csv")), Path(a.out))
     with_ref = not (a.quick or a.no_reference)
     rows = []
+    # one untimed run first: the process's one-off costs (loading the compiled kernels) are no
+    # point's (the first point's set-up read 0.34 s against 0.003 s for the next)
+    with tempfile.TemporaryDirectory() as tmp:
+        _fast(from_dict(chain(1)), 1, cache_dir=Path(tmp))
     bodies = [2, 3, 5, 8, 12, 20] if not a.quick else [2, 3, 5]
     modes = [5, 10, 20, 50, 100, 200] if not a.quick else [5, 10, 20]
     nodes_div = [(24, 2, 1), (48, 4, 1), (96, 6, 1), (160, 10, 1)] if not a.quick else [(24, 2, 1), (48, 4, 1)]
+    # every point's set-up from an empty reduction cache (FE assembly and reduction included; a warm
+    # cache made the set-up column the cache's: a modes "exponent" of -1.1)
     for n in bodies:
         sc = from_dict(chain(n - 1))
-        row = {"family": "bodies", "size": n, **_fast(sc, a.repeats)}
+        with tempfile.TemporaryDirectory() as tmp:
+            row = {"family": "bodies", "size": n, **_fast(sc, a.repeats, cache_dir=Path(tmp))}
         if with_ref:
             row["reference_s_per_s"], row["reference_step"] = _reference(sc)
         rows.append(row)
         print(row, flush=True)
     for m in modes:
         sc = from_dict(chain(1, modes=m, divisions=(40, 4, 1), cutoff_hz=1e6))
-        row = {"family": "modes", "size": m, **_fast(sc, a.repeats)}
+        with tempfile.TemporaryDirectory() as tmp:
+            row = {"family": "modes", "size": m, **_fast(sc, a.repeats, cache_dir=Path(tmp))}
         if with_ref and m <= a.ref_max_modes:
             row["reference_s_per_s"], row["reference_step"] = _reference(sc)
         rows.append(row)
@@ -143,14 +168,37 @@ def main(argv=None):
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(out.with_suffix(".csv"), index=False, float_format="%.5g")
+    return report(df, out)
 
+
+def _footing(d, col: str):
+    """The rows of a family on one footing for ``col``: for the reference, those at the family's
+    usual step (a point whose Newton iteration needed a smaller step costs more for that reason:
+    the 100- and 200-mode points ran at 1/4 and 1/8 of the step, and fitting them made the
+    modes exponent 2.32 where the points at one step give 1.87)."""
+    d = d.dropna(subset=[col])
+    if col == "reference_s_per_s" and "reference_step" in d and len(d):
+        d = d[np.isclose(d["reference_step"], d["reference_step"].max())]
+    return d
+
+
+def report(df, out: Path) -> None:
+    """The figure and the Markdown report of a table of measurements."""
     def fit(fam, col):
-        d = df[df.family == fam].dropna(subset=[col]) if col in df else df.iloc[0:0]
+        d = _footing(df[df.family == fam], col) if col in df else df.iloc[0:0]
         d = d.iloc[1:] if len(d) > 2 else d
         return exponent(d["size"], d[col]) if len(d) >= 2 else float("nan")
 
+    def steepest(fam, col):
+        d = _footing(df[df.family == fam], col) if col in df else df.iloc[0:0]
+        if len(d) < 2:
+            return ""
+        sl = local_slopes(d["size"], d[col])
+        i = int(np.argmax(sl))
+        return f"{sl[i]:.2f} ({int(d['size'].iloc[i])} -> {int(d['size'].iloc[i + 1])})"
+
     ex = {(f, c): fit(f, c) for f in ("bodies", "modes", "mesh")
-          for c in ("fast_s_per_s", "setup_s", "reference_s_per_s")}
+          for c in ("fast_s_per_s", "setup_s", "reference_s_per_s", "loop_only_s_per_s")}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -169,26 +217,43 @@ def main(argv=None):
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out.with_suffix(".png"), dpi=110)
+    has_bare = "loop_only_s_per_s" in df
     lines = ["# Scale laws", "",
              "Generated by `python -m comparisons.scale_laws` (the scene generator and the method: its docstring). "
-             "Exponents: least-squares slope of log(cost) on log(size), the smallest size left out.", "",
-             "| family | sadacs loop exponent | sadacs set-up exponent | Exudyn exponent | target (loop) |",
-             "|---|---|---|---|---|"]
+             "Exponents: least-squares slope of log(cost) on log(size), the smallest size left out; the Exudyn "
+             "exponent over the points at one step only (those whose Newton iteration needed a smaller step are "
+             "listed, not fitted). Steepest: the largest slope between successive sizes. The sadacs loop includes "
+             "its mode updates (each a merge and an eigensolution, cubic in the merged size)"
+             + ("; the sample loop alone (no updates) is measured beside it." if has_bare else "."), "",
+             "| family | sadacs loop exponent | steepest | " + ("sample loop alone | " if has_bare else "")
+             + "sadacs set-up exponent | Exudyn exponent | target (loop) |",
+             "|---|---|---|" + ("---|" if has_bare else "") + "---|---|---|"]
     for fam in ("bodies", "modes", "mesh"):
         tgt = "<= 1.2" if fam != "mesh" else "-"
         e = ex[(fam, "fast_s_per_s")]
         met = "" if fam == "mesh" else (" met" if e <= 1.2 else " **not met**")
-        lines.append(f"| {fam} | {e:.2f}{met} | {ex[(fam, 'setup_s')]:.2f} | {ex[(fam, 'reference_s_per_s')]:.2f} | {tgt} |")
+        bare = (f"{ex[(fam, 'loop_only_s_per_s')]:.2f} (steepest {steepest(fam, 'loop_only_s_per_s')}) | "
+                if has_bare else "")
+        lines.append(f"| {fam} | {e:.2f}{met} | {steepest(fam, 'fast_s_per_s')} | {bare}{ex[(fam, 'setup_s')]:.2f} | "
+                     f"{ex[(fam, 'reference_s_per_s')]:.2f} | {tgt} |")
     lines += ["", "Exudyn at `reference.step` = 2.5 ms, halved where its Newton iteration fails (the step is listed: "
                   "such points are not on the same footing).", "",
-              "| family | size | retained modes | merged dofs | sadacs set-up s | sadacs loop s/s | Exudyn s/s | Exudyn step s |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| family | size | retained modes | merged dofs | sadacs set-up s | sadacs loop s/s | "
+              + ("mode updates | sample loop alone s/s | " if has_bare else "") + "Exudyn s/s | Exudyn step s |",
+              "|---|---|---|---|---|---|" + ("---|---|" if has_bare else "") + "---|---|"]
     for _, r in df.iterrows():
         ref = r.get("reference_s_per_s", float("nan"))
         rs = r.get("reference_step", float("nan"))
+        extra = f"{int(r['mode_updates'])} | {r['loop_only_s_per_s']:.3g} | " if has_bare else ""
         lines.append(f"| {r['family']} | {int(r['size'])} | {int(r['retained'])} | {int(r['nx'])} | {r['setup_s']:.3g} | "
-                     f"{r['fast_s_per_s']:.3g} | {ref:.3g} | {rs:.3g} |")
+                     f"{r['fast_s_per_s']:.3g} | {extra}{ref:.3g} | {rs:.3g} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    import json
+    summary = {fam: {"loop": ex[(fam, "fast_s_per_s")], "loop_steepest": steepest(fam, "fast_s_per_s"),
+                     "sample_loop_alone": ex[(fam, "loop_only_s_per_s")] if has_bare else None,
+                     "setup": ex[(fam, "setup_s")], "reference": ex[(fam, "reference_s_per_s")]}
+               for fam in ("bodies", "modes", "mesh")}
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=2, default=float))
     print("\n".join(lines))
 
 

@@ -109,7 +109,8 @@ def fe_component(cname: str, sc: Scenario) -> FEComponent | None:
         from .nastran import read_nastran
         key = "op4" if spec.op4 is not None else "punch"
         fe_model = _read(lambda: read_nastran(spec.bdf, op4=spec.op4, punch=spec.punch, mass=spec.mass,
-                                              stiffness=spec.stiffness), f"{where}.{key}", f"{spec.bdf}, {getattr(spec, key)}")
+                                              stiffness=spec.stiffness), f"{where}.bdf / {key}",
+                         f"{spec.bdf}, {getattr(spec, key)}")    # (the reader does not say which file failed)
         return imported_component(cname, fe_model, spec, where)
     if isinstance(spec, MeshComponent):
         from .mesh_import import read_mesh

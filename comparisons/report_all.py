@@ -19,6 +19,18 @@ LIB = Path(__file__).resolve().parent / "scenarios"
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
 
+def _flexible_off(folder: str, h: dict) -> str:
+    """The headline's metric and channel in the report's "flexible part off" row (its table.csv)."""
+    import pandas as pd
+    f = REPORTS / folder / "table.csv"
+    if not f.is_file() or not h.get("column"):
+        return "-"
+    t = pd.read_csv(f)
+    r = t[t["run"].astype(str).str.startswith("flexible part off") & (t["column"] == h["column"])]
+    metric = h.get("metric", "flex_nrms")
+    return f"{float(r[metric].iloc[0]):.3g}" if len(r) and metric in r else "-"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="ci", help="scenario variant ('full' for none)")
@@ -53,13 +65,16 @@ def main(argv=None) -> int:
              "(component reductions included), medians of repeated runs; production: the coarsest reference step "
              "within a tenth of sadacs' error; matched accuracy: the coarsest step whose error does not exceed "
              "sadacs'.", "",
-             "| scenario | headline (flex_nrms) | channel | reference error | production speedup warm / cold | "
+             "Flexible part off: the same metric and channel with the flexible solution switched off (the "
+             "rigid tree alone, the report's first ablation row): how much of the truth's flexible motion the "
+             "flexible part reproduces there (a headline near it: little).", "",
+             "| scenario | headline (flex_nrms) | channel | flexible part off | reference error | production speedup warm / cold | "
              "matched-accuracy speedup warm / cold | no-signal columns | steps | eigensolutions | mode updates |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for d in summaries:
         if d.get("failed"):
             lines.append(f"| [{d['folder']}]({d['folder']}/report.md) | FAILED: {d['failed'][0][:120]} "
-                         "| | | | | | | | |")
+                         "| | | | | | | | | |")
             continue
         sp = {s["kind"]: s for s in d["speed"]}
 
@@ -68,6 +83,7 @@ def main(argv=None) -> int:
             return f"{r['speedup_warm']:.3g}x / {r['speedup_cold']:.3g}x" if r else "-"
         h, ref, c = d["headline"], d["reference"], d["counters"]
         lines.append(f"| [{d['folder']}]({d['folder']}/report.md) | {h['value']:.3g} | `{h['column']}` | "
+                     f"{_flexible_off(d['folder'], h)} | "
                      f"{ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}) | "
                      f"{cell('production')} | {cell('matched accuracy')} | {len(d.get('no_signal', []))} | "
                      f"{c['steps']} | {c['eigensolutions']} | {c['mode_updates']} |")

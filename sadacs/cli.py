@@ -170,9 +170,13 @@ def output_path(args) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(obj, indent=1, default=float))
-    tmp.replace(path)
+    from .results import part_path
+    tmp = part_path(path)
+    try:
+        tmp.write_text(json.dumps(obj, indent=1, default=float))
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def cmd_simulate(args) -> int:

@@ -35,18 +35,32 @@ class SimulationResult:
         write_table(self.to_frame(), path)
 
 
+def part_path(path):
+    """The temporary name a writer of ``path`` writes to before renaming it over ``path`` (atomic):
+    unique to the process, so two writers of one output never share it (they did: one crashed on
+    the rename and the table left was a mixture of both runs)."""
+    import os
+    import threading
+    from pathlib import Path
+    path = Path(path)
+    return path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.part")
+
+
 def write_table(df, path) -> None:
     from pathlib import Path
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    if path.suffix == ".parquet":
-        df.to_parquet(tmp, index=False)
-    elif path.suffix == ".csv":
-        df.to_csv(tmp, index=False, float_format="%.12g")
-    else:
+    if path.suffix not in (".csv", ".parquet"):
         raise ValueError(f"{path}: output must be .csv or .parquet")
-    tmp.replace(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = part_path(path)
+    try:
+        if path.suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False, float_format="%.12g")
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 class SimulationFailed(RuntimeError):

@@ -200,3 +200,23 @@ def test_reference_auto_says_its_steps_and_whether_it_converged(tmp_path, capsys
     err = capsys.readouterr().err
     assert '"auto": 0.00125 s, 0.000625 s (change 0.004), 0.0003125 s (change 0.0008)' in err
     assert "tolerance 0.001, converged" in err
+
+
+def test_two_writers_of_one_output_leave_one_whole_table(tmp_path):
+    """Each writer writes its own temporary file and renames it over the output: two runs writing
+    one output leave one of the two tables whole (they shared `OUT.part`: one crashed on the rename
+    and the table left mixed both)."""
+    import threading
+
+    from sadacs.results import write_table
+    out = tmp_path / "mix.csv"
+    frames = [pd.DataFrame({"t": np.arange(20000.0), "a": np.full(20000, float(i))}) for i in range(2)]
+    for _ in range(3):
+        ths = [threading.Thread(target=write_table, args=(f, out)) for f in frames]
+        for th in ths:
+            th.start()
+        for th in ths:
+            th.join()
+        got = pd.read_csv(out)
+        assert any(np.array_equal(got.to_numpy(float), f.to_numpy(float)) for f in frames)
+    assert not list(tmp_path.glob("*.part"))

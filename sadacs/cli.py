@@ -181,7 +181,7 @@ def _write_json(path: Path, obj) -> None:
 
 def cmd_simulate(args) -> int:
     from .scenario import load_scenario
-    from .simulate import SimulationFailed, Simulator
+    from .simulate import SimulationFailed, SimulationInterrupted, Simulator
     from .stability import check_sampled_loop
 
     out = output_path(args)
@@ -195,6 +195,15 @@ def cmd_simulate(args) -> int:
         print(f"warning: {sc.name}: {stability.message()}", file=sys.stderr)
     try:
         res = sim.run(None if not args.quiet else False)
+    except SimulationInterrupted as e:
+        # Ctrl-C: keep what was computed, marked incomplete, as a failed run does
+        part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
+        e.partial.write(part)
+        log = log or out.with_name(f"{out.stem}.incomplete.json")
+        _write_json(log, {"complete": False, "interrupted": {"time": e.time},
+                          "counters": e.partial.counters, "updates": e.partial.updates})
+        print(f"{sc.name}: INTERRUPTED: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
+        return 130
     except SimulationFailed as e:
         # keep what was computed: the table and the log up to the failure, marked incomplete
         part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
@@ -411,6 +420,10 @@ def run(ap, argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:       # Ctrl-C in a command without its own handling: no traceback
+        print(f"{getattr(args, 'command', None) or 'sadacs'}: interrupted (nothing half-written is left: outputs are "
+              f"written whole or not at all)", file=sys.stderr)
+        return 130
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -74,3 +74,10 @@ class SimulationFailed(RuntimeError):
         self.time, self.where, self.cause, self.partial = time, where, cause, partial
 
 
+class SimulationInterrupted(KeyboardInterrupt):
+    """A run stopped by the user (SIGINT, Ctrl-C). ``time`` (s): the last sample recorded;
+    ``partial``: the output table up to it (a :class:`SimulationResult`)."""
+
+    def __init__(self, time: float, partial: SimulationResult):
+        super().__init__(f"interrupted at t = {time:.6g} s")
+        self.time, self.partial = time, partial

@@ -53,7 +53,7 @@ from .flexible import CARRY_MODES, FlexibleModel, build_flexible, component_damp
 from .memo import by_identity
 from .merge import merge
 from .modes import system_modes
-from .results import SimulationFailed, SimulationResult, write_table  # noqa: F401 (the public names' old home)
+from .results import SimulationFailed, SimulationInterrupted, SimulationResult, write_table  # noqa: F401 (the public names' old home)
 from .rotations import quat_to_matrix
 from .scenario import Scenario
 from .scene import Scene, initial_state, rigid_tree  # noqa: F401 (likewise)
@@ -359,134 +359,142 @@ class Simulator(Scene):
             merge_free = np.array(at, float)
 
         k = 0
-        while True:
-            if k < N and (U3 is None or k >= k0 + len(U3)):
-                k0 = k
-                U3, cmds = self.tabulate(k, min(N, k + self.CHUNK), times, nsub)
-                if fast is not None:
-                    fast["gp_ang"], fast["gp_rate"] = self._command_tables(cmds, len(U3), fast["gp_index"])
-            if fast is not None and (k == N or not seg_ends[k]):
-                nxt = next((kk for kk in split_steps if kk >= k), N)
-                k_stop = min(k0 + len(U3), nxt) if k < N else N + 1
-                if k_stop == N:
-                    k_stop = N + 1
-                code, kk, nsteps = self._run_kernel(fast, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad,
-                                                    u_prev, u_rate, passive, has_ctrl, merge_free, thr, env_acc,
-                                                    out)
-                self.counters["steps"] += nsteps
-                self.counters["rhs_evals"] += 4 * nsub * nsteps
-                if bar is not None:
-                    bar.update(nsteps)
-                if code == _loop.MONITOR or code == _loop.MOMENTUM:
-                    if fb is not None:
-                        y = fb.Cm @ eta + fb.D @ u_prev
-                    bad = self._monitor(watch, q, y) if code == _loop.MONITOR else self._momentum_check(mom, q, v)
-                    raise failed(kk, times[kk], *(bad or ("monitor", "a run-time bound was crossed at rounding level")))
-                if code == _loop.NONFINITE:
-                    raise failed(kk, times[kk + 1], "state", "non-finite state (the run diverged). "
-                                 + self._divergence_hint())
-                if code == _loop.UPDATE:
-                    mode_update(kk, q[7:].copy(), v[6:].copy())
-                    k = kk + 1
+        try:
+            while True:
+                if k < N and (U3 is None or k >= k0 + len(U3)):
+                    k0 = k
+                    U3, cmds = self.tabulate(k, min(N, k + self.CHUNK), times, nsub)
+                    if fast is not None:
+                        fast["gp_ang"], fast["gp_rate"] = self._command_tables(cmds, len(U3), fast["gp_index"])
+                if fast is not None and (k == N or not seg_ends[k]):
+                    nxt = next((kk for kk in split_steps if kk >= k), N)
+                    k_stop = min(k0 + len(U3), nxt) if k < N else N + 1
+                    if k_stop == N:
+                        k_stop = N + 1
+                    code, kk, nsteps = self._run_kernel(fast, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad,
+                                                        u_prev, u_rate, passive, has_ctrl, merge_free, thr, env_acc,
+                                                        out)
+                    self.counters["steps"] += nsteps
+                    self.counters["rhs_evals"] += 4 * nsub * nsteps
+                    if bar is not None:
+                        bar.update(nsteps)
+                    if code == _loop.MONITOR or code == _loop.MOMENTUM:
+                        if fb is not None:
+                            y = fb.Cm @ eta + fb.D @ u_prev
+                        bad = self._monitor(watch, q, y) if code == _loop.MONITOR else self._momentum_check(mom, q, v)
+                        raise failed(kk, times[kk], *(bad or ("monitor", "a run-time bound was crossed at rounding level")))
+                    if code == _loop.NONFINITE:
+                        raise failed(kk, times[kk + 1], "state", "non-finite state (the run diverged). "
+                                     + self._divergence_hint())
+                    if code == _loop.UPDATE:
+                        mode_update(kk, q[7:].copy(), v[6:].copy())
+                        k = kk + 1
+                        continue
+                    if kk >= N:
+                        break
+                    k = kk
                     continue
-                if kk >= N:
-                    break
-                k = kk
-                continue
-            if fb is not None:
-                # eq 23 for displacements and rates: the residual of the input just before t_k
-                # (what the structure carries at t_k) and its slope (the FOH of the last step)
-                y = fb.Cm @ eta + fb.D @ u_prev
-                ydm = fb.Cm @ etad
-                yd = ydm + fb.D @ u_rate
-            self._record(out[k], q, v, y, yd)
-            bad = self._monitor(watch, q, y)
-            if mom is not None:
-                # the kinetic energy's maximum (the momentum scale) is followed at every sample
-                em = rb.energy_momentum(self.packed, q, v)
-                mom["ke_max"] = max(mom["ke_max"], em[0])
-                if bad is None and (k % MOMENTUM_EVERY == 0 or k == N):
-                    bad = self._momentum_check(mom, q, v, em)
-            if bad is not None:
-                raise failed(k, times[k], *bad)
-            if P_env is not None:
-                spd = float(np.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
-                if nf:
-                    spd += float((P_env @ np.abs(v[6:])).max())
-                    env_acc[1] = max(env_acc[1], float(np.abs(y[:nf]).max()))
-                env_acc[0] = max(env_acc[0], spd)
-            if k == N:
-                break
-            u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
-            u_rb = u_ctrl
-            if passive:
-                # flexible part of the spring/damper torques to the RB, at the RK stage times: the
-                # flexible angle extrapolated linearly from t_k (y + tau y_dot), so that the torque
-                # and the energy exchanged with the FB are second order in the step (a held
-                # -k y(t_k) lags by h/2: measured 2.1 % energy loss in 1000 s at h = 10 ms, first
-                # order); the damper part is held
-                y_f, yd_f = y[:nf].copy(), ydm[:nf].copy()
-                # (its residual part D u_prev is held, without its rate D u_rate: extrapolating it
-                # with u_dot = -k theta_dot would close the loop -k D explicitly, unstable where
-                # k D ~ 1, e.g. spin-up-beam's 1e6 N m/rad servo on 1e-6 rad/(N m) of residual
-                # flexibility)
-                sp_a = self._spring_rigid(q, v)
-
-                def u_stage(t0):
-                    """(3, n_in): u_ctrl plus the flexible spring/damper torques at t_k + t0 + (0, hs/2, hs)."""
-                    tau = t0 + np.array([0.0, 0.5 * hs, hs])[:, None]
-                    U = np.broadcast_to(u_ctrl, (3, len(u_ctrl))).copy()
-                    U[:, :nf] += -self.k_axis * (y_f + tau * yd_f) - self.c_axis * yd_f
-                    return U
-            if not seg_ends[k]:
-                Uk = U3[k - k0]
-                hs = h / nsub
-                for j in range(nsub):
-                    q, v = rb_step(q, v, Uk[j] + (u_stage(j * hs) if passive else u_rb), hs)
-                self.counters["rhs_evals"] += 4 * nsub
                 if fb is not None:
-                    u_a = Uk[0, 0] + u_ctrl
-                    u_b = Uk[-1, 2] + u_ctrl
-                    if passive:
-                        # rigid part of the spring/damper torques, first-order hold, to the FB
-                        sp_b = self._spring_rigid(q, v)
-                        u_a = u_a + sp_a
-                        u_b = u_b + sp_b
-                        sp_a = sp_b
-                    step_modal(fb.discretized(h), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
-                    eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
-                    u_prev = u_b
-                    u_rate = (u_b - u_a) / h
-            else:
-                edges = [times[k]] + seg_ends[k] + [times[k + 1]]
-                for a, b in zip(edges[:-1], edges[1:]):
-                    hs = (b - a) / nsub
+                    # eq 23 for displacements and rates: the residual of the input just before t_k
+                    # (what the structure carries at t_k) and its slope (the FOH of the last step)
+                    y = fb.Cm @ eta + fb.D @ u_prev
+                    ydm = fb.Cm @ etad
+                    yd = ydm + fb.D @ u_rate
+                self._record(out[k], q, v, y, yd)
+                bad = self._monitor(watch, q, y)
+                if mom is not None:
+                    # the kinetic energy's maximum (the momentum scale) is followed at every sample
+                    em = rb.energy_momentum(self.packed, q, v)
+                    mom["ke_max"] = max(mom["ke_max"], em[0])
+                    if bad is None and (k % MOMENTUM_EVERY == 0 or k == N):
+                        bad = self._momentum_check(mom, q, v, em)
+                if bad is not None:
+                    raise failed(k, times[k], *bad)
+                if P_env is not None:
+                    spd = float(np.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
+                    if nf:
+                        spd += float((P_env @ np.abs(v[6:])).max())
+                        env_acc[1] = max(env_acc[1], float(np.abs(y[:nf]).max()))
+                    env_acc[0] = max(env_acc[0], spd)
+                if k == N:
+                    break
+                u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
+                u_rb = u_ctrl
+                if passive:
+                    # flexible part of the spring/damper torques to the RB, at the RK stage times: the
+                    # flexible angle extrapolated linearly from t_k (y + tau y_dot), so that the torque
+                    # and the energy exchanged with the FB are second order in the step (a held
+                    # -k y(t_k) lags by h/2: measured 2.1 % energy loss in 1000 s at h = 10 ms, first
+                    # order); the damper part is held
+                    y_f, yd_f = y[:nf].copy(), ydm[:nf].copy()
+                    # (its residual part D u_prev is held, without its rate D u_rate: extrapolating it
+                    # with u_dot = -k theta_dot would close the loop -k D explicitly, unstable where
+                    # k D ~ 1, e.g. spin-up-beam's 1e6 N m/rad servo on 1e-6 rad/(N m) of residual
+                    # flexibility)
+                    sp_a = self._spring_rigid(q, v)
+
+                    def u_stage(t0):
+                        """(3, n_in): u_ctrl plus the flexible spring/damper torques at t_k + t0 + (0, hs/2, hs)."""
+                        tau = t0 + np.array([0.0, 0.5 * hs, hs])[:, None]
+                        U = np.broadcast_to(u_ctrl, (3, len(u_ctrl))).copy()
+                        U[:, :nf] += -self.k_axis * (y_f + tau * yd_f) - self.c_axis * yd_f
+                        return U
+                if not seg_ends[k]:
+                    Uk = U3[k - k0]
+                    hs = h / nsub
                     for j in range(nsub):
-                        a_j = a + j * hs
-                        T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
-                        q, v = rb_step(q, v, self.u_open(T) + (u_stage(a_j - times[k]) if passive else u_rb), hs)
+                        q, v = rb_step(q, v, Uk[j] + (u_stage(j * hs) if passive else u_rb), hs)
                     self.counters["rhs_evals"] += 4 * nsub
                     if fb is not None:
-                        u_a = self.u_open(np.array([a]))[0] + u_ctrl
-                        u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl
+                        u_a = Uk[0, 0] + u_ctrl
+                        u_b = Uk[-1, 2] + u_ctrl
                         if passive:
+                            # rigid part of the spring/damper torques, first-order hold, to the FB
                             sp_b = self._spring_rigid(q, v)
                             u_a = u_a + sp_a
                             u_b = u_b + sp_b
                             sp_a = sp_b
-                        step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
+                        step_modal(fb.discretized(h), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
                         eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
                         u_prev = u_b
-                        u_rate = (u_b - u_a) / (b - a)
-            u_prev, u_rate = np.array(u_prev), np.array(u_rate)     # (the compiled loop writes them in place)
-            self.counters["steps"] += 1
-            if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
-                raise failed(k, times[k + 1], "state", "non-finite state (the run diverged). " + self._divergence_hint())
+                        u_rate = (u_b - u_a) / h
+                else:
+                    edges = [times[k]] + seg_ends[k] + [times[k + 1]]
+                    for a, b in zip(edges[:-1], edges[1:]):
+                        hs = (b - a) / nsub
+                        for j in range(nsub):
+                            a_j = a + j * hs
+                            T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
+                            q, v = rb_step(q, v, self.u_open(T) + (u_stage(a_j - times[k]) if passive else u_rb), hs)
+                        self.counters["rhs_evals"] += 4 * nsub
+                        if fb is not None:
+                            u_a = self.u_open(np.array([a]))[0] + u_ctrl
+                            u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl
+                            if passive:
+                                sp_b = self._spring_rigid(q, v)
+                                u_a = u_a + sp_a
+                                u_b = u_b + sp_b
+                                sp_a = sp_b
+                            step_modal(fb.discretized(b - a), eta, etad, fb.Bm @ u_a, fb.Bm @ u_b, eta_n, etad_n)
+                            eta, eta_n, etad, etad_n = eta_n, eta, etad_n, etad
+                            u_prev = u_b
+                            u_rate = (u_b - u_a) / (b - a)
+                u_prev, u_rate = np.array(u_prev), np.array(u_rate)     # (the compiled loop writes them in place)
+                self.counters["steps"] += 1
+                if not np.isfinite(q[7:].sum() + q[3] + v.sum()) or (fb is not None and not np.isfinite(eta.sum())):
+                    raise failed(k, times[k + 1], "state", "non-finite state (the run diverged). " + self._divergence_hint())
+                if bar is not None:
+                    bar.update(1)
+                if fb is not None and self.updates_enabled and np.abs(q[7:] - merge_free).max(initial=0.0) > thr:
+                    mode_update(k, q[7:].copy(), v[6:].copy())
+                k += 1
+        except KeyboardInterrupt:
+            # Ctrl-C: the samples recorded so far are the run's partial table (rows before k)
             if bar is not None:
-                bar.update(1)
-            if fb is not None and self.updates_enabled and np.abs(q[7:] - merge_free).max(initial=0.0) > thr:
-                mode_update(k, q[7:].copy(), v[6:].copy())
-            k += 1
+                bar.close()
+            part = SimulationResult(times[:k], list(self.columns), out[:k].copy(), dict(self.counters),
+                                    list(updates))
+            raise SimulationInterrupted(float(times[max(k - 1, 0)]), part) from None
         if bar is not None:
             bar.close()
         self.counters["loop_s"] = time.perf_counter() - t_start

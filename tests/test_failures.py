@@ -220,3 +220,26 @@ def test_two_writers_of_one_output_leave_one_whole_table(tmp_path):
         got = pd.read_csv(out)
         assert any(np.array_equal(got.to_numpy(float), f.to_numpy(float)) for f in frames)
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_ctrl_c_keeps_the_samples_simulated_so_far(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during `simulate` (here: a KeyboardInterrupt at the kernel's second segment) keeps the
+    table up to the last recorded sample as OUT.incomplete.csv with its log, and exits 130 without
+    a traceback (a run stopped at 42 % of 200,000 steps kept nothing)."""
+    calls = []
+    original = Simulator._run_kernel
+
+    def interrupted(self, *a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return original(self, *a, **k)
+    monkeypatch.setattr(Simulator, "_run_kernel", interrupted)
+    rc, out = run_cli(tmp_path, "comparisons/scenarios/paper-tree-slew.toml")
+    assert rc == 130 and not out.exists()
+    err = capsys.readouterr().err
+    assert "INTERRUPTED" in err and "Traceback" not in err
+    part = pd.read_csv(tmp_path / "run.incomplete.csv")
+    log = json.loads((tmp_path / "run.incomplete.json").read_text())
+    assert log["complete"] is False and log["interrupted"]["time"] == pytest.approx(part["t"].iloc[-1])
+    assert 10 < len(part) < 1201 and np.all(np.isfinite(part.to_numpy()))

@@ -247,6 +247,8 @@ def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: in
     out_dir = Path(out_dir) if out_dir else default_folder(sc.name)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {out_dir}: is a file, not a folder")
+    from sadacs.cli import writable_folder
+    writable_folder(out_dir, "--out")
     # a scene the reference cannot model (a 6-DOF-per-node FE model, a delivered Craig-Bampton
     # model) is refused before any run, not after the rigid baseline and the fast solver
     from reference.exudyn_model import fe_components

@@ -160,8 +160,22 @@ def checked_output(path, suffixes: tuple[str, ...], scenario_file=None, force: b
         raise ValueError(f"{flag} {out}: is the scenario file itself; it would be overwritten")
     if out.exists() and not force:
         raise ValueError(f"{flag} {out}: exists; pass --force to overwrite it")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    writable_folder(out.parent, flag, out)
     return out
+
+
+def writable_folder(folder, flag: str, what=None) -> None:
+    """Create ``folder`` (with its parents) and check a file can be written in it, before any work:
+    a read-only folder was found only after the whole run, as a PermissionError traceback."""
+    import tempfile
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".sadacs-write-test-"):
+            pass
+    except OSError as e:
+        raise ValueError(f"{flag} {what if what is not None else folder}: cannot write in {folder} "
+                         f"({e.strerror or type(e).__name__})") from None
 
 
 def output_path(args) -> Path:

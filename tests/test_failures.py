@@ -243,3 +243,15 @@ def test_ctrl_c_keeps_the_samples_simulated_so_far(tmp_path, capsys, monkeypatch
     log = json.loads((tmp_path / "run.incomplete.json").read_text())
     assert log["complete"] is False and log["interrupted"]["time"] == pytest.approx(part["t"].iloc[-1])
     assert 10 < len(part) < 1201 and np.all(np.isfinite(part.to_numpy()))
+
+
+def test_an_output_folder_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys):
+    """A folder that cannot take the output is refused with exit 2 before any work (a read-only
+    folder was found after the whole run, as a PermissionError traceback with exit 1)."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc = main(["simulate", HUB, "--variant", "ci", "-q", "-o", str(blocker / "out.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot write in" in err and "Traceback" not in err
+    rc = main(["compare", HUB, "--variant", "ci", "-q", "--out", str(blocker / "cmp")])
+    assert rc == 2 and "cannot write in" in capsys.readouterr().err

@@ -415,6 +415,11 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
                  notes=()) -> dict:
     import pandas as pd
 
+    # the report and its summary are written last: an earlier run's are removed first, so a folder
+    # interrupted while being rewritten has no report claiming to be whole (it had the old one
+    # beside new tables: 18.7x in speedup.csv, 23.2x in the speedup.md beside it)
+    for f in ("report.md", "summary.json", "speedup.md", "table.md"):
+        (out_dir / f).unlink(missing_ok=True)
     E, E_col, E_metric = head
     table = pd.DataFrame(rows)
     table["signal"] = table["signal"].map(lambda v: "yes" if v else "no signal")

@@ -435,8 +435,8 @@ def run(ap, argv=None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt:       # Ctrl-C in a command without its own handling: no traceback
-        print(f"{getattr(args, 'command', None) or 'sadacs'}: interrupted (nothing half-written is left: outputs are "
-              f"written whole or not at all)", file=sys.stderr)
+        print(f"{getattr(args, 'command', None) or 'sadacs'}: interrupted (outputs are written whole or not at all; "
+              f"a compare folder holds report.md and summary.json only once complete)", file=sys.stderr)
         return 130
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -161,3 +161,23 @@ def test_outputs_are_checked_before_any_work(tmp_path, capsys):
     for name in ("../../escape", "/etc/x", "a/../../b", "..", ""):
         f = default_folder(name)
         assert f.parent == Path("runs") and ".." not in f.parts and "/" not in f.name, (name, f)
+
+
+def test_a_report_interrupted_while_rewritten_claims_nothing(hub_plate, tmp_path, monkeypatch, capsys):
+    """Ctrl-C while a finished report folder is rewritten (here: while its figures are drawn)
+    leaves no report.md or summary.json: an interrupted folder had the old report beside new
+    tables (18.7x in speedup.csv, 23.2x in the speedup.md beside it). Exit 130, no traceback."""
+    import shutil
+
+    import comparisons.compare as cmp
+    folder = tmp_path / "hp"
+    shutil.copytree(hub_plate[0], folder)
+    assert (folder / "report.md").exists()
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cmp, "_figures", interrupted)
+    assert main(["compare", f"{LIB}/hub-plate.toml", "--variant", "ci", "--out", str(folder), "-q",
+                 "--repeats", "1"]) == 130
+    assert "Traceback" not in capsys.readouterr().err
+    assert not (folder / "report.md").exists() and not (folder / "summary.json").exists()

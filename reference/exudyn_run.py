@@ -105,8 +105,9 @@ def _to_cache(path, run: ReferenceRun) -> None:
     try:
         result_cache.save_entry(path, run.result.t, run.result.columns, run.result.data, run.step,
                                 {"counters": run.counters, "wall_s": run.wall_s})
-    except OSError:
-        pass
+    except OSError as e:
+        from sadacs.craig_bampton import cache_unusable
+        cache_unusable(path.parent, e)
 
 
 def run_reference(sc: Scenario, step=None, progress: bool = False, cache_dir=None, *,

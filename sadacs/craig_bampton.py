@@ -465,6 +465,23 @@ def _array_digest(*arrays) -> str:
     return h.hexdigest()
 
 
+_UNUSABLE_WARNED: set = set()
+
+
+def cache_unusable(cache_dir, error: OSError) -> None:
+    """Say once per process and folder that a cache cannot be written (the run goes on without
+    it, recomputing what it would have kept): a read-only folder, or a SADACS_CACHE_DIR that is a
+    file, left every run uncached and silent."""
+    import warnings
+    key = str(cache_dir)
+    if key in _UNUSABLE_WARNED:
+        return
+    _UNUSABLE_WARNED.add(key)
+    warnings.warn(f"the cache {cache_dir} cannot be written ({error.strerror or type(error).__name__}): running "
+                  f"without it, so reductions and references are recomputed every run; set SADACS_CACHE_DIR or "
+                  f"--cache-dir to a writable folder", RuntimeWarning, stacklevel=2)
+
+
 def reduction_key_text(comp: FEComponent, keep_shapes: bool = False, version: str | None = None) -> str:
     """Canonical JSON of everything that determines the reduction: component name, mesh spec (or,
     without one, a digest of the matrices and nodes), node count, interface and sensor names,
@@ -636,6 +653,6 @@ def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes:
         stats["reductions"] = stats.get("reductions", 0) + 1
     try:
         save_reduced(path, rc, key, key_text, version)
-    except OSError:
-        pass
+    except OSError as e:
+        cache_unusable(cache_dir, e)
     return rc

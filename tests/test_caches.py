@@ -562,3 +562,22 @@ def test_the_references_import_nothing_of_the_fast_loop():
     closure = _reference_closure("reference.exudyn_run", "reference.pinocchio_run")
     assert "sadacs.scene" in closure                                          # the probe works
     assert not closure & fast, sorted(closure & fast)
+
+
+def test_a_cache_that_cannot_be_written_is_said_once(tmp_path):
+    """A cache folder that cannot be written (here a file where the folder should be) leaves the
+    run uncached, and the user is told so once (every run was uncached and silent)."""
+    import warnings
+
+    import sadacs.craig_bampton as cbm
+    from sadacs.scenario import load_scenario
+    from sadacs.system import build_system
+    blocker = tmp_path / "cache"
+    blocker.write_text("a file, not a folder")
+    cbm._UNUSABLE_WARNED.discard(str(blocker))
+    sc = load_scenario("comparisons/scenarios/hub-plate.toml", ["components.plate.divisions=[4,1,1]"], "ci")
+    with pytest.warns(RuntimeWarning, match="cannot be written"):
+        build_system(sc, cache_dir=blocker)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        build_system(sc, cache_dir=blocker)                 # said once per folder

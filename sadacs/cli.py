@@ -71,8 +71,8 @@ def cmd_modes(args) -> int:
             continue
         em = component_effective_mass(c, 0)
         comps[b.component] = {
-            "nodes": int(c.n_nodes), "mass": float(c.mass), "com": c.com.tolist(),
-            "inertia": c.inertia.tolist(), "fixed_interface_hz": c.fixed_interface_hz.tolist(),
+            "nodes": int(c.n_nodes), "mass": float(c.mass), "com": (c.com + 0.0).tolist(),   # (no -0.0)
+            "inertia": (c.inertia + 0.0).tolist(), "fixed_interface_hz": c.fixed_interface_hz.tolist(),
             "rigid": bool(c.rigid), "coordinates": int(c.n),
             # effective masses of the fixed-interface modes about the first interface: kg
             # (translation), kg m^2 about the interface point (rotation); fraction/residual per
@@ -117,7 +117,7 @@ def cmd_modes(args) -> int:
         print(f"scenario {sc.name}: {len(sc.bodies)} bodies, {len(sc.hinges)} hinges")
         for name, c in comps.items():
             kind = "rigid" if c["rigid"] else f"{c['nodes']} nodes"
-            print(f"  component {name}: {kind}, mass {c['mass']:.6g} kg, com {np.round(c['com'], 6).tolist()}")
+            print(f"  component {name}: {kind}, mass {c['mass']:.6g} kg, com {(np.round(c['com'], 6) + 0.0).tolist()}")
             if c["fixed_interface_hz"]:
                 print("    fixed-interface Hz: " + ", ".join(f"{f:.4g}" for f in c["fixed_interface_hz"]))
                 e = c["effective_mass"]

@@ -296,7 +296,7 @@ def test_to_control_gives_python_control_the_same_system():
     """``to_control()`` (the README's API) builds a python-control StateSpace: same matrices, same
     DC-free response, the signal names with '.' written '_' (python-control refuses dots; the
     call failed on every scene before)."""
-    control = pytest.importorskip("control")
+    pytest.importorskip("control")
     _, _, lm, _ = hub_plate_ci()
     sys_ = lm.to_control()
     assert sys_.ninputs == len(lm.inputs) and sys_.noutputs == len(lm.outputs)

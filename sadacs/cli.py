@@ -432,6 +432,7 @@ def run(ap, argv=None) -> int:
     from .scenario import ScenarioError
 
     args = ap.parse_args(argv)
+    _progress_log(not getattr(args, "quiet", False))
     try:
         return args.func(args)
     except KeyboardInterrupt:       # Ctrl-C in a command without its own handling: no traceback
@@ -450,6 +451,19 @@ def run(ap, argv=None) -> int:
             raise
         print(f"error: {e}", file=sys.stderr)
         return 3
+
+
+def _progress_log(on: bool) -> None:
+    """The progress messages of long work (the ``sadacs`` logger: component reductions) on stderr,
+    unless ``-q``."""
+    import logging
+    log = logging.getLogger("sadacs")
+    if not any(getattr(h, "_sadacs_cli", False) for h in log.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("%(message)s"))
+        h._sadacs_cli = True
+        log.addHandler(h)
+    log.setLevel(logging.INFO if on else logging.WARNING)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,10 +23,12 @@ import contextlib
 import functools
 import hashlib
 import json
+import logging
 import os
 import re
 import secrets
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -465,6 +467,7 @@ def _array_digest(*arrays) -> str:
     return h.hexdigest()
 
 
+_log = logging.getLogger("sadacs")       # progress of long work (the CLI shows INFO on stderr)
 _UNUSABLE_WARNED: set = set()
 
 
@@ -646,9 +649,14 @@ def reduce_cached(comp: FEComponent, cache_dir: Path | None = None, keep_shapes:
             if stats is not None:
                 stats["cache_hits"] = stats.get("cache_hits", 0) + 1
             return rc
+    # a reduction is the long part of a first run (a 30,000-node plate: 47 s): say what is going on
+    _log.info("component %s: assembling and reducing %d nodes (Craig-Bampton, %d fixed-interface modes; "
+              "cached for the next runs) ...", comp.name, comp.n_nodes, comp.fixed_interface_modes)
+    t0 = time.perf_counter()
     if build is not None:
         comp = build()
     rc = _read_only(reduce_component(comp, keep_shapes))     # as a hit returns it
+    _log.info("component %s: reduced in %.1f s", comp.name, time.perf_counter() - t0)
     if stats is not None:
         stats["reductions"] = stats.get("reductions", 0) + 1
     try:

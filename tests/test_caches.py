@@ -581,3 +581,21 @@ def test_a_cache_that_cannot_be_written_is_said_once(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         build_system(sc, cache_dir=blocker)                 # said once per folder
+
+
+def test_a_reduction_says_it_is_running(tmp_path, caplog):
+    """A component reduced (a cache miss) says so on the 'sadacs' logger, with its size, and how
+    long it took; a cache hit says nothing (a 30,000-node reduction ran 47 s in silence)."""
+    import logging
+
+    from sadacs.scenario import load_scenario
+    from sadacs.system import build_system
+    sc = load_scenario("comparisons/scenarios/hub-plate.toml", ["components.plate.divisions=[4,1,1]"], "ci")
+    with caplog.at_level(logging.INFO, logger="sadacs"):
+        build_system(sc, cache_dir=tmp_path)
+    text = caplog.text
+    assert "component plate: assembling and reducing" in text and "reduced in" in text
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="sadacs"):
+        build_system(sc, cache_dir=tmp_path)                 # from the cache
+    assert "reducing" not in caplog.text

@@ -33,12 +33,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from reference.exudyn_settings import substeps
 from sadacs.scenario import load_scenario
 from sadacs.simulate import Simulator
 
@@ -113,7 +113,7 @@ def _ref_grid(sc, truth_steps, quick: bool):
     step taken once (they were listed under the requested steps, one run twice)."""
     h0, hs = float(truth_steps[0]), float(sc.solver.step)
     cand = [hs, hs / 2, 4 * h0, 2 * h0, h0, h0 / 2] if not quick else [hs, 2 * h0, h0]
-    runs = {round(hs / math.ceil(hs / s * (1 - 1e-9)), 12) for s in cand}
+    runs = {round(hs / substeps(hs, s), 12) for s in cand}
     steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
                          [(s, 0.9, 1e-5) for s in steps[:2]]:
@@ -232,7 +232,7 @@ def rewrite(out, sample_step: float | None = None) -> dict:
         if p["code"] == "sadacs":
             p["residual"] = bool(p["residual"])
         elif sample_step and np.isfinite(p.get("step", np.nan)):
-            p["step"] = float(sample_step / math.ceil(sample_step / p["step"] * (1 - 1e-9)))
+            p["step"] = float(sample_step / substeps(sample_step, p["step"]))
     if sample_step:
         pd.DataFrame(points).to_csv(out / "points.csv", index=False, float_format="%.6g")
     keep = ("scenario", "variant", "truth_steps", "truth_error_bar", "points", "wall_s")

@@ -42,7 +42,7 @@ from sadacs.scene import Scene
 from .exudyn_probe import _Probe
 from .exudyn_scene import _build
 from .exudyn_settings import (DEFAULT_SETTINGS, ReferenceFailed, ReferenceRun, ReferenceSettings, _exudyn,
-                              exudyn_module_name)
+                              exudyn_module_name, substeps)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,7 +129,7 @@ def run_fixed(sim: Scene, step: float, opts: ReferenceSettings = DEFAULT_SETTING
     ss = sc.solver.step
     N = int(round(sc.solver.duration / ss))
     times = ss * np.arange(N + 1)
-    n_sub = max(1, int(math.ceil(ss / float(step) - 1e-9)))
+    n_sub = substeps(ss, step)
     h = ss / n_sub
     # sampled controllers (ZOH); analog servos (gimbal_pd sampled = false) are already in the
     # connector: their gains in the hinge stiffness/damping (sadacs.system), the moving set point

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import sys
 from dataclasses import asdict, dataclass, field
@@ -64,6 +65,12 @@ class ReferenceSettings:
 
 
 DEFAULT_SETTINGS = ReferenceSettings()
+
+
+def substeps(sample_step: float, step: float) -> int:
+    """Integration steps per sample interval for a requested ``step``: the reference runs at
+    ``sample_step / substeps`` (a whole number per sample, at most the step asked)."""
+    return max(1, int(math.ceil(sample_step / float(step) - 1e-9)))
 
 
 class ReferenceFailed(RuntimeError):

@@ -251,8 +251,8 @@ def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: in
     writable_folder(out_dir, "--out")
     # a scene the reference cannot model (a 6-DOF-per-node FE model, a delivered Craig-Bampton
     # model) is refused before any run, not after the rigid baseline and the fast solver
-    from reference.exudyn_model import fe_components
-    fe_components(sc)
+    from reference.exudyn_model import check_supported
+    check_supported(sc)
     out_dir.mkdir(parents=True, exist_ok=True)
     ew = early_window(sc)
     failures: list[str] = []

@@ -260,22 +260,44 @@ def fe_components(sc: Scenario) -> dict[str, FEComponent]:
     for b in sc.bodies:
         if b.component in out:
             continue
-        spec = sc.components[b.component]
-        if spec.shape == "craig_bampton":
-            raise UnsupportedComponent(
-                f"components.{b.component}: a delivered Craig-Bampton model has no nodal FE model, "
-                f"which the Exudyn reference (ObjectFFRFreducedOrder) needs; compare it through the "
-                f"component's FE model (shape = \"matrices\", \"nastran\" or \"mesh\")")
+        _refuse_delivered(b.component, sc.components[b.component])
         fc = fe_component(b.component, sc)
         if fc is None:
             continue
-        if fc.dofs_per_node != 3:
-            raise UnsupportedComponent(
-                f"components.{b.component}: the model has {fc.dofs_per_node} DOF per node; the Exudyn "
-                f"reference's FFRF bodies carry 3 translational DOF per node (nodal rotations and "
-                f"rotary inertia cannot enter), so it runs on solid models (3 DOF per node) only")
+        _refuse_dofs(b.component, fc.dofs_per_node)
         out[b.component] = fc
     return out
+
+
+def check_supported(sc: Scenario) -> None:
+    """Refuse (:class:`UnsupportedComponent`) what :func:`fe_components` would, before any run
+    and reading only what the scenario does not say: a box or a solid mesh has 3 DOF per node and
+    a matrices component states its count; only a NASTRAN model is read to count them (``compare``
+    refused a 6-DOF model after the rigid baseline and the fast solver had run)."""
+    from sadacs.system import fe_component
+    for cname in dict.fromkeys(b.component for b in sc.bodies):
+        spec = sc.components[cname]
+        _refuse_delivered(cname, spec)
+        if spec.shape == "matrices":
+            _refuse_dofs(cname, spec.dofs_per_node)
+        elif spec.shape == "nastran":
+            _refuse_dofs(cname, fe_component(cname, sc).dofs_per_node)
+
+
+def _refuse_delivered(cname: str, spec) -> None:
+    if spec.shape == "craig_bampton":
+        raise UnsupportedComponent(
+            f"components.{cname}: a delivered Craig-Bampton model has no nodal FE model, "
+            f"which the Exudyn reference (ObjectFFRFreducedOrder) needs; compare it through the "
+            f"component's FE model (shape = \"matrices\", \"nastran\" or \"mesh\")")
+
+
+def _refuse_dofs(cname: str, dofs_per_node: int) -> None:
+    if dofs_per_node != 3:
+        raise UnsupportedComponent(
+            f"components.{cname}: the model has {dofs_per_node} DOF per node; the Exudyn "
+            f"reference's FFRF bodies carry 3 translational DOF per node (nodal rotations and "
+            f"rotary inertia cannot enter), so it runs on solid models (3 DOF per node) only")
 
 
 def corner_nodes(nodes: np.ndarray, ids: np.ndarray) -> np.ndarray:

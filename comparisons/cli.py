@@ -7,7 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from sadacs.cli import add_common, cache_arg, output_path, build_parser, run
+from sadacs.cli import add_common, cache_arg, incomplete_path, output_path, build_parser, run
 
 
 def cmd_reference(args) -> int:
@@ -30,7 +30,7 @@ def cmd_reference(args) -> int:
     except ReferenceFailed as e:
         # keep what was computed, as `simulate` does: the table up to the failure, marked incomplete
         if e.partial is not None:
-            part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
+            part = incomplete_path(out)
             write_table(e.partial.to_frame(), part)
             t_end = float(e.partial.t[-1]) if len(e.partial.t) else 0.0
             print(f"error: {e}", file=sys.stderr)

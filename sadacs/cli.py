@@ -183,14 +183,14 @@ def output_path(args) -> Path:
     return checked_output(args.output, (".csv", ".parquet"), args.file, getattr(args, "force", False))
 
 
+def incomplete_path(out: Path) -> Path:
+    """Where a run that stopped early keeps its table: ``OUT.incomplete.<suffix>``."""
+    return out.with_name(f"{out.stem}.incomplete{out.suffix}")
+
+
 def _write_json(path: Path, obj) -> None:
-    from .results import part_path
-    tmp = part_path(path)
-    try:
-        tmp.write_text(json.dumps(obj, indent=1, default=float))
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    from .results import replace_atomically
+    replace_atomically(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=1, default=float)))
 
 
 def cmd_simulate(args) -> int:
@@ -209,20 +209,17 @@ def cmd_simulate(args) -> int:
         print(f"warning: {sc.name}: {stability.message()}", file=sys.stderr)
     try:
         res = sim.run(None if not args.quiet else False)
-    except SimulationInterrupted as e:
-        # Ctrl-C: keep what was computed, marked incomplete, as a failed run does
-        part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
+    except (SimulationInterrupted, SimulationFailed) as e:
+        # keep what was computed: the table and the log up to where the run stopped, marked
+        # incomplete (Ctrl-C or a run that left its physics)
+        part = incomplete_path(out)
         e.partial.write(part)
         log = log or out.with_name(f"{out.stem}.incomplete.json")
-        _write_json(log, {"complete": False, "interrupted": {"time": e.time},
-                          "counters": e.partial.counters, "updates": e.partial.updates})
-        print(f"{sc.name}: INTERRUPTED: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
-        return 130
-    except SimulationFailed as e:
-        # keep what was computed: the table and the log up to the failure, marked incomplete
-        part = out.with_name(f"{out.stem}.incomplete{out.suffix}")
-        e.partial.write(part)
-        log = log or out.with_name(f"{out.stem}.incomplete.json")
+        if isinstance(e, SimulationInterrupted):
+            _write_json(log, {"complete": False, "interrupted": {"time": e.time},
+                              "counters": e.partial.counters, "updates": e.partial.updates})
+            print(f"{sc.name}: INTERRUPTED: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
+            return 130
         _write_json(log, {"complete": False, "failure": {"time": e.time, "where": e.where, "cause": e.cause},
                           "counters": e.partial.counters, "updates": e.partial.updates,
                           "warnings": e.partial.warnings,

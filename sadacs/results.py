@@ -46,21 +46,27 @@ def part_path(path):
     return path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.part")
 
 
+def replace_atomically(path, write) -> None:
+    """``write(tmp)`` to this writer's temporary file (:func:`part_path`), then rename it over
+    ``path``: readers see the old file or the whole new one; a failed write leaves no .part."""
+    tmp = part_path(path)
+    try:
+        write(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_table(df, path) -> None:
     from pathlib import Path
     path = Path(path)
     if path.suffix not in (".csv", ".parquet"):
         raise ValueError(f"{path}: output must be .csv or .parquet")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = part_path(path)
-    try:
-        if path.suffix == ".parquet":
-            df.to_parquet(tmp, index=False)
-        else:
-            df.to_csv(tmp, index=False, float_format="%.12g")
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    if path.suffix == ".parquet":
+        replace_atomically(path, lambda tmp: df.to_parquet(tmp, index=False))
+    else:
+        replace_atomically(path, lambda tmp: df.to_csv(tmp, index=False, float_format="%.12g"))
 
 
 class SimulationFailed(RuntimeError):

@@ -248,12 +248,11 @@ def compare_scenario(path, out_dir=None, overrides=(), variant=None, repeats: in
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {out_dir}: is a file, not a folder")
     from sadacs.cli import writable_folder
-    writable_folder(out_dir, "--out")
+    writable_folder(out_dir, "--out")           # (creates it)
     # a scene the reference cannot model (a 6-DOF-per-node FE model, a delivered Craig-Bampton
     # model) is refused before any run, not after the rigid baseline and the fast solver
     from reference.exudyn_model import check_supported
     check_supported(sc)
-    out_dir.mkdir(parents=True, exist_ok=True)
     ew = early_window(sc)
     failures: list[str] = []
     try:

@@ -541,7 +541,6 @@ def linearize(sim: Simulator) -> LinearModel:
         kk, cc = sim.k_axis, sim.c_axis
         Kyy[6:, 6:] -= kk[:, None] * Dtt * kk[None, :]
         Cyy[6:, 6:] -= kk[:, None] * Dtt * cc[None, :]
-        By = By.copy()
         By[6:] -= kk[:, None] * Dx[:nf]
     n = n_r + r
     Mt = np.zeros((n, n))

@@ -132,6 +132,11 @@ def ablations(sc: Scenario, fast: Run, cache_dir=None):
         out.append((f"half the modes ({retained // 2} of {retained})", {"retained": retained // 2}))
     if fast.result.counters.get("mode_updates", 0) > 0:
         out.append(("no mode updates", {"mode_updates": False}))
+    # the velocity-product (centrifugal, gyroscopic) loads the paper omits: the other setting
+    if sc.solver.inertial_loads:
+        out.append(("no inertial loads (the paper's FB)", {"inertial_loads": False}))
+    else:
+        out.append(("with the inertial loads (solver.inertial_loads)", {"inertial_loads": True}))
     if sc.solver.modal_damping > 0:
         # the reference damps each body's clamped modes ("components"); "system" damps every
         # system mode: the row shows what the difference of the two models weighs

@@ -91,7 +91,7 @@ source_digest(REFERENCE_MODULES)
 #: ``[solver]`` keys that only the fast solver reads (the reference integrates every component mode,
 #: with its own step, and has no rigid/flexible split)
 FAST_ONLY = ("cutoff_hz", "retained_modes", "residual", "update_threshold_deg", "mode_updates",
-             "rigid_substeps", "flexible", "damping_model")
+             "rigid_substeps", "flexible", "damping_model", "inertial_loads")
 
 
 class ResultKey(str):

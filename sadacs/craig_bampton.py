@@ -44,7 +44,7 @@ from .components import (FEComponent, RigidComponentModel, fit_operator,  # noqa
                          rigid_modes, transport)
 
 #: hand-maintained part of the reduction code version (see :func:`reduction_code_version`)
-CACHE_VERSION = "cb-1"
+CACHE_VERSION = "cb-2"
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,14 @@ class ReducedComponent:
     shapes : (3N, n) or None: full nodal shapes of the coordinates (for the Exudyn reference).
     n_nodes : N (0 for a rigid component).
     rigid : bool.
+    accel_loads : (n, 12): the generalised inertia forces ``T^T M a_j`` of twelve unit
+        acceleration fields of the undeformed body (component axes, about its origin): j = 0-2 a
+        uniform translation e_j, 3-5 a rotation e_j x x, 6-11 the symmetric linear fields
+        ``E x`` with E = e0e0', e1e1', e2e2', e0e1'+e1e0', e0e2'+e2e0', e1e2'+e2e1' (a rigid
+        rotation's centrifugal field ``w x (w x x) = (w w' - |w|^2 I) x`` is one of these).
+        The rigid motion's velocity-product loads on the flexible model
+        (``solver.inertial_loads``, :mod:`sadacs.inertial`) are ``-accel_loads @ w``. A delivered
+        Craig-Bampton model has no nodes: only its rigid columns (0-5) are known, the others 0.
     """
     name: str
     M: np.ndarray
@@ -81,6 +89,7 @@ class ReducedComponent:
     n_nodes: int
     rigid: bool
     shapes: np.ndarray | None = None
+    accel_loads: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -239,6 +248,12 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
 
     G = rigid_modes(comp.nodes, d)
     mass, com, inertia = mass_properties_from_rigid_mass(G.T @ (M @ G))
+    # the inertia forces of the twelve unit acceleration fields, T^T M X (T: the reduction's
+    # nodal shapes: interior rows [Phi, Psi], slave rows [0, Td])
+    MX = M @ np.hstack([G, linear_fields(comp.nodes, d)])
+    acc = np.zeros((n, 12))
+    acc[:n_f] = Phi.T @ MX[interior]
+    acc[n_f:] = Psi.T @ MX[interior] + Td.T @ MX[slave_dofs]
     # full shapes: the nodal translations (3N, n), whatever the DOF per node
     shapes = shapes_at(patch_dofs(np.arange(n_nodes), d, translations_only=True)) if keep_shapes else None
     return ReducedComponent(
@@ -246,7 +261,41 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
         tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
         tuple(s.name for s in comp.sensors),
         np.array([s.point for s in comp.sensors]).reshape(-1, 3), smaps,
-        mass, com, inertia, n_nodes, False, shapes)
+        mass, com, inertia, n_nodes, False, shapes, acc)
+
+
+def linear_fields(points: np.ndarray, dofs_per_node: int = 3) -> np.ndarray:
+    """The six symmetric linear displacement fields ``E x`` (d n, 6) of points (n, 3), E in the
+    order of ``ReducedComponent.accel_loads`` (columns 6-11); their nodal rotations (d = 6) are
+    the fields' rotation, the skew part of E: zero."""
+    n, d = points.shape[0], int(dofs_per_node)
+    X = np.zeros((d * n, 6))
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        X[i::d, k] += points[:, j]
+        if i != j:
+            X[j::d, k] += points[:, i]
+    return X
+
+
+def rigid_accel_loads(M6: np.ndarray) -> np.ndarray:
+    """``accel_loads`` (6, 12) of a rigid body in its coordinates [u, theta] at the origin, from
+    its 6x6 mass matrix there: the rigid columns are M6; a linear field ``E x`` gives the force
+    ``E h`` (h = m c, the first moment) and the moment ``int x x (E x) dm``, whose component i is
+    ``eps_ijk (S E)_jk`` with S = int x x' dm = tr(J_O)/2 I - J_O."""
+    m = float(M6[0, 0])
+    Sk = M6[3:, :3]                                   # m skew(c)
+    h = np.array([Sk[2, 1], Sk[0, 2], Sk[1, 0]])
+    J = M6[3:, 3:]
+    S = 0.5 * np.trace(J) * np.eye(3) - J
+    out = np.zeros((6, 12))
+    out[:, :6] = M6
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        E = np.zeros((3, 3))
+        E[i, j] = E[j, i] = 1.0
+        SE = S @ E
+        out[:3, 6 + k] = E @ h
+        out[3:, 6 + k] = [SE[1, 2] - SE[2, 1], SE[2, 0] - SE[0, 2], SE[0, 1] - SE[1, 0]]
+    return out
 
 
 def delivered_component(name: str, M, K, interface_names, interface_points, sensor_names=(),
@@ -346,7 +395,17 @@ def delivered_component(name: str, M, K, interface_names, interface_points, sens
     return ReducedComponent(
         name, Mr, Kr, n_f, np.sqrt(w2[:n_f]), tuple(interface_names), pts, imaps,
         tuple(sensor_names), np.asarray(sensor_points if s else np.zeros((0, 3)), float).reshape(-1, 3),
-        smaps, mass, com, inertia, 0, False, None)
+        smaps, mass, com, inertia, 0, False, None, _delivered_accel_loads(Mr, Gc, n_f))
+
+
+def _delivered_accel_loads(Mr, Gc, n_f) -> np.ndarray:
+    """accel_loads of a delivered model: the rigid columns exactly (a rigid motion is the
+    boundary's, modal coordinates 0), the linear fields unknown without nodes (zero)."""
+    R = np.zeros((Mr.shape[0], 6))
+    R[n_f:] = Gc
+    out = np.zeros((Mr.shape[0], 12))
+    out[:, :6] = Mr @ R
+    return out
 
 
 def reduce_rigid(comp: RigidComponentModel) -> ReducedComponent:
@@ -358,7 +417,7 @@ def reduce_rigid(comp: RigidComponentModel) -> ReducedComponent:
         comp.name, M, np.zeros((6, 6)), 0, np.zeros(0),
         tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
         tuple(s.name for s in comp.sensors), np.array([s.point for s in comp.sensors]).reshape(-1, 3),
-        smaps, comp.mass, comp.com.copy(), comp.inertia.copy(), 0, True, None)
+        smaps, comp.mass, comp.com.copy(), comp.inertia.copy(), 0, True, None, rigid_accel_loads(M))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -523,7 +582,7 @@ class StaleEntry(LookupError):
 
 
 _FIELDS = ("M", "K", "omega_fixed", "interface_points", "interface_maps", "sensor_points",
-           "sensor_maps", "com", "inertia")
+           "sensor_maps", "com", "inertia", "accel_loads")
 
 
 def save_reduced(path: Path, rc: ReducedComponent, key: str | None = None,
@@ -574,6 +633,7 @@ def _check_consistent(rc: ReducedComponent) -> None:
           and rc.sensor_points.shape == (s, 3) and rc.sensor_maps.shape == (s, 6, n)
           and rc.com.shape == (3,) and rc.inertia.shape == (3, 3)
           and (rc.shapes is None or rc.shapes.shape == (3 * rc.n_nodes, n))
+          and rc.accel_loads is not None and rc.accel_loads.shape == (n, 12)
           and all(np.isfinite(a).all() for a in (rc.M, rc.K, rc.omega_fixed)))
     if not ok:
         raise ValueError(f"inconsistent reduction entry for {rc.name!r}")

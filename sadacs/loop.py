@@ -33,6 +33,7 @@ import numpy as np
 
 from .jitcache import stamp_dependencies as _stamp_dependencies
 
+from .inertial import _fields_into
 from .rigid.kernels import _energy_momentum_from_kin, _fk_from_kin, _kin, _step_core
 from .rigid.so3 import _quat_to_R, quat_of, rotvec_of_composition
 
@@ -131,10 +132,12 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 lock_mid, lock_fixed, lock_proper, lock_measure, disp_r0, disp_lim,
                 has_mom, mom_every, mom_ref, mom_state, mom_tol, energy_growth,
                 updates_enabled, merge_free, thr,
-                env_on, P_env, env):
+                env_on, P_env, env, inl_rows, inl_c0):
     """Samples k_first .. k_stop - 1 (sample N only records). Mutates q, v, eta, etad, u_prev,
     u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
-    code says why it returned (module constants) and k at which sample."""
+    code says why it returned (module constants) and k at which sample. ``inl_rows``: the rigid
+    rows of the bodies whose velocity-product fields are FB inputs from column ``inl_c0``
+    (:mod:`sadacs.inertial`; empty: none)."""
     nv = v.shape[0]
     nw = wr_p.shape[0]
     n_in = u_prev.shape[0]
@@ -174,14 +177,26 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
     L = np.empty(3)
     hs = h / nsub
     steps = 0
+    inl_on = has_fb and inl_rows.shape[0] > 0
+    n_inl = 12 * inl_rows.shape[0]
+    w_a = np.zeros(n_inl)
+    w_b = np.zeros(n_inl)
+    avp = np.empty((nf + 1, 6))
+    Rb = np.empty((3, 3))
+    pb = np.empty(3)
+    wb = np.empty(3)
+    kin_fresh = False          # W holds the kinematics (and w_a the fields) of the current state
     for k in range(k_first, k_stop):
         # 1. total motion, recorded
         _outputs(has_fb, Cm, D, eta, etad, u_prev, u_rate, y, yd, ydm)
         # the link kinematics of (q, v), computed once for the record, the momentum check and
         # the first stage of the rigid step (W holds them until that stage's ABA)
-        kin_ready = needs_kin or has_mom
-        if kin_ready:
+        kin_ready = needs_kin or has_mom or inl_on
+        if kin_ready and not kin_fresh:
             _kin(I, F, q[7:], v, W, nf + 1, True)
+            if inl_on:
+                _fields_into(I, F, W, nf + 1, inl_rows, avp, Rb, pb, wb, w_a, 0)
+        kin_fresh = False
         _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_idx, rec_r0, rec_pt,
                 rec_extra, out[k], tmp)
         # 2. monitor
@@ -320,11 +335,20 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 q[i] = qn[i]
             for i in range(nv):
                 v[i] = vn[i]
+        if inl_on:
+            # the fields at the step's end (the next sample's: kept for it)
+            _kin(I, F, q[7:], v, W, nf + 1, True)
+            _fields_into(I, F, W, nf + 1, inl_rows, avp, Rb, pb, wb, w_b, 0)
+            kin_fresh = True
         # 5. retained modes, exact FOH
         if has_fb:
             for i in range(n_in):
                 u_a[i] = U3[j, 0, 0, i] + u_ctrl[i]
                 u_b[i] = U3[j, nsub - 1, 2, i] + u_ctrl[i]
+            for i in range(n_inl):
+                u_a[inl_c0 + i] += w_a[i]
+                u_b[inl_c0 + i] += w_b[i]
+                w_a[i] = w_b[i]
             if passive:
                 for i in range(nf):
                     sp_b[i] = -k_axis[i] * q[7 + i] - c_axis[i] * v[6 + i]
@@ -371,6 +395,7 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
     return DONE, k_stop, steps
 
 
-# the compiled loop compiles in the rigid kernels and SO(3) helpers: an edit of those alone
-# must recompile it (numba's cache checks this file only)
-_stamp_dependencies(__name__, globals(), ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model"))
+# the compiled loop compiles in the rigid kernels, the SO(3) helpers and the inertial fields: an
+# edit of those alone must recompile it (numba's cache checks this file only)
+_stamp_dependencies(__name__, globals(), ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model",
+                                          "sadacs.inertial"))

@@ -4,7 +4,9 @@ their maps at a merged configuration, and the open-loop terms (load profiles, se
 inverse-inertia feed-forward) as typed objects with ``value(t)`` and their breakpoints.
 
 Inputs ``u`` (n_in,): ``[gimbal torques on the free axes (n_free) | root wrench (6: force,
-torque, root frame at its origin) | one wrench (6) per (body, sensor) a load acts at]``.
+torque, root frame at its origin) | one wrench (6) per (body, sensor) a load acts at | with
+solver.inertial_loads, 12 per body: its rigid motion's velocity-product acceleration field
+(sadacs.inertial), which only the flexible model reads]``.
 Outputs ``y`` (n_out,) of the flexible model: ``[flexible angle of every free axis (n_free) |
 6 rows (motion [u, theta]) per sensor with a pos/rot channel | 3 rows (elastic displacement)
 per sensor with a disp channel | 6 rows of the root's origin motion if an attitude controller
@@ -71,17 +73,25 @@ def parse_channel(name: str) -> Channel:
 
 @dataclass(frozen=True)
 class InputLayout:
-    """Columns of u. wrench_pairs : (body, sensor) of each body wrench, in order."""
+    """Columns of u. wrench_pairs : (body, sensor) of each body wrench, in order. inertial : the
+    bodies (system indices) whose velocity-product acceleration field is an input (12 columns
+    each, :mod:`sadacs.inertial`), empty unless ``solver.inertial_loads``."""
     n_free: int
     wrench_pairs: tuple[tuple[str, str], ...]
+    inertial: tuple[int, ...] = ()
 
     @property
     def i_root(self) -> int:
         return self.n_free
 
     @property
-    def n_in(self) -> int:
+    def i_inertial(self) -> int:
+        """First column of the inertial-field inputs."""
         return self.n_free + 6 + 6 * len(self.wrench_pairs)
+
+    @property
+    def n_in(self) -> int:
+        return self.i_inertial + 12 * len(self.inertial)
 
     def wrench(self, j: int) -> int:
         """First column of the j-th body wrench."""
@@ -104,6 +114,9 @@ class InputLayout:
             b = system.body_index(bname)
             c = system.comps[b]
             out.append((self.wrench(j), b, c.sensor_maps[c.sensor_index(sname)]))
+        for j, b in enumerate(self.inertial):
+            # the field's inertia forces -accel_loads @ w on the body's coordinates
+            out.append((self.i_inertial + 12 * j, b, -system.comps[b].accel_loads.T))
         return out
 
 
@@ -183,7 +196,8 @@ def input_layout(system, sc) -> InputLayout:
     for ld in sc.loads:
         if ld.kind != "gimbal_torque" and (ld.body, ld.sensor) not in pairs:
             pairs.append((ld.body, ld.sensor))
-    return InputLayout(system.n_free, tuple(pairs))
+    inertial = tuple(range(len(system.comps))) if sc.solver.inertial_loads and system.flexible else ()
+    return InputLayout(system.n_free, tuple(pairs), inertial)
 
 
 def output_layout(system, sc) -> OutputLayout:

@@ -499,6 +499,9 @@ class Solver(_Model):
     mode_updates: Bool = True
     rigid_substeps: Int = Field(default=1, ge=1)
     flexible: Bool = Field(default=True, description="false: the rigid tree alone, no FB (an ablation)")
+    inertial_loads: Bool = Field(
+        default=False, description="true: the rigid motion's velocity-product (centrifugal and gyroscopic) "
+        "inertial loads on the undeformed bodies drive the flexible model too; the paper omits them")
 
 
 class Reference(_Model):

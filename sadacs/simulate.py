@@ -49,6 +49,7 @@ import numpy as np
 from . import loop as _loop
 from . import rigid as rb
 from .rigid.so3 import quat_of, rotvec_of_composition
+from .inertial import inertial_inputs
 from .flexible import CARRY_MODES, FlexibleModel, build_flexible, component_damping, map_state, step_modal
 from .memo import by_identity
 from .merge import merge
@@ -115,7 +116,7 @@ class Simulator(Scene):
                  retained: int | None = None, residual: bool | None = None,
                  mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None,
                  damping_model: str | None = None, update_ahead: float = 1.0,
-                 update_carry: str = "deviation"):
+                 update_carry: str = "deviation", inertial_loads: bool | None = None):
         """``system``: a built system of this scenario (else built here). ``shared_modes``: a
         dict of flexible models by exact configuration, shared with other simulators of the same
         plant (same :func:`plant_key`: their FB at a configuration is identical), e.g. the points
@@ -125,8 +126,12 @@ class Simulator(Scene):
         far ahead of the RB angles a mode update merges, in thresholds along the gimbal rates
         (module docstring, item 4; 0: at the RB angles). ``update_carry``: what an update
         projects (``flexible.map_state``'s ``carry``: "deviation" from the quasi-static
-        equilibrium, or the "total" displacement)."""
+        equilibrium, or the "total" displacement). ``inertial_loads``: override
+        ``solver.inertial_loads`` (the rigid motion's velocity-product loads on the FB)."""
         t0 = time.perf_counter()
+        if inertial_loads is not None and bool(inertial_loads) != scenario.solver.inertial_loads:
+            scenario = scenario.model_copy(update={"solver": scenario.solver.model_copy(
+                update={"inertial_loads": bool(inertial_loads)})})
         Scene.__init__(self, scenario, cache_dir, system)
         sc, s = self.sc, self.system
         self.residual = sc.solver.residual if residual is None else residual
@@ -156,6 +161,8 @@ class Simulator(Scene):
             self.structural_damping = by_identity(_STRUCTURAL, (s.comps, s.reference_interface), build,
                                                   float(sc.solver.modal_damping))
         self.flexible = s.flexible and flexible and sc.solver.flexible
+        # the bodies whose velocity-product fields drive the FB (solver.inertial_loads): rigid rows
+        self.inl_rows = np.array([self.pos[b] for b in self.plant.inputs.inertial], np.int64)
         self.mode_cache: dict = {}
         self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
@@ -292,6 +299,16 @@ class Simulator(Scene):
                 return rb.step_rk4(self.packed, q, v, hs, taus, fext)
             return rb.step_rk4(self.packed, q, v, hs, taus)
 
+        inl_c0 = self.plant.inputs.i_inertial
+
+        def inl(q, v):
+            """The inputs' velocity-product fields at (q, v) (sadacs.inertial), zero elsewhere."""
+            if fb is None or not len(self.inl_rows):
+                return 0.0
+            w = np.zeros(self.n_in)
+            inertial_inputs(self.packed, q, v, self.inl_rows, w, inl_c0)
+            return w
+
         watch = self._monitor_plan()
         mom = self._momentum_plan()
         P_env = self._envelope_plan() if fb is not None else None
@@ -419,6 +436,7 @@ class Simulator(Scene):
                 if k == N:
                     break
                 u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
+                w_a = inl(q, v)                  # the velocity-product fields at t_k (FB inputs, or 0)
                 u_rb = u_ctrl
                 if passive:
                     # flexible part of the spring/damper torques to the RB, at the RK stage times: the
@@ -446,8 +464,9 @@ class Simulator(Scene):
                         q, v = rb_step(q, v, Uk[j] + (u_stage(j * hs) if passive else u_rb), hs)
                     self.counters["rhs_evals"] += 4 * nsub
                     if fb is not None:
-                        u_a = Uk[0, 0] + u_ctrl
-                        u_b = Uk[-1, 2] + u_ctrl
+                        w_b = inl(q, v)
+                        u_a = Uk[0, 0] + u_ctrl + w_a
+                        u_b = Uk[-1, 2] + u_ctrl + w_b
                         if passive:
                             # rigid part of the spring/damper torques, first-order hold, to the FB
                             sp_b = self._spring_rigid(q, v)
@@ -468,8 +487,10 @@ class Simulator(Scene):
                             q, v = rb_step(q, v, self.u_open(T) + (u_stage(a_j - times[k]) if passive else u_rb), hs)
                         self.counters["rhs_evals"] += 4 * nsub
                         if fb is not None:
-                            u_a = self.u_open(np.array([a]))[0] + u_ctrl
-                            u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl
+                            w_b = inl(q, v)
+                            u_a = self.u_open(np.array([a]))[0] + u_ctrl + w_a
+                            u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl + w_b
+                            w_a = w_b
                             if passive:
                                 sp_b = self._spring_rigid(q, v)
                                 u_a = u_a + sp_a
@@ -596,7 +617,7 @@ class Simulator(Scene):
             fp["lock_mid"], fp["lock_fixed"], fp["lock_proper"], LOCK_MEASURE, fp["disp_r0"], fp["disp_lim"],
             fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
-            fp["env_on"], fp["P_env"], env_acc)
+            fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial)
         if fp["mom"] is not None:
             fp["mom"]["ke_max"], fp["mom"]["impulse"] = float(mom_state[0]), float(mom_state[1])
         return res

@@ -521,10 +521,13 @@ def test_a_compiled_function_depends_on_the_modules_it_compiles_in(tmp_path, mon
 
 
 def test_the_compiled_loop_and_kernels_depend_on_their_compiled_in_modules():
+    import sadacs.inertial
     import sadacs.loop
     import sadacs.rigid.kernels
     from sadacs.jitcache import source_digest
-    for fn, deps in ((sadacs.loop.run_samples, ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model")),
+    rigid = ("sadacs.rigid.kernels", "sadacs.rigid.so3", "sadacs.rigid.model")
+    for fn, deps in ((sadacs.loop.run_samples, (*rigid, "sadacs.inertial")),
+                     (sadacs.inertial.fields_at, rigid),
                      (sadacs.rigid.kernels._step_entry, ("sadacs.rigid.so3", "sadacs.rigid.model"))):
         assert fn._cache._cache_file._source_stamp[1] == source_digest(deps)
 

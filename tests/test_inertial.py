@@ -6,6 +6,7 @@ import pytest
 
 from sadacs.components import transport
 from sadacs.craig_bampton import rigid_accel_loads
+from sadacs.rotations import exp_so3, matrix_to_quat, quat_to_matrix
 from sadacs.scenario import load_scenario
 from sadacs.simulate import Simulator
 
@@ -105,3 +106,53 @@ def test_exudyns_floating_frame_rod_stretches_about_what_sadacs_holds():
         middle = 0.5 * (x.max() + x.min())
         on = Simulator(sc, inertial_loads=True).run().to_frame()["sensor.rod.tip.disp.x"].to_numpy()
         assert abs(on[-1] / middle - 1.0) < 0.01, (R0, on[-1], middle)
+
+
+def test_fields_are_the_classical_accelerations_at_zero_generalised_accelerations():
+    """The kernel's fields against a second difference of the forward kinematics along the
+    motion with zero generalised accelerations (hinge angles linear in time, the root's body
+    twist constant): every body's points x = 0, e_1, e_2, e_3 of paper-tree-slew (three
+    flexible wings on a flexible bus, gimbal rates and root rates all nonzero) accelerate as
+    R_b (a_O + alpha x x + (w w' - |w|^2 I) x)."""
+    from sadacs import rigid as rb
+    from sadacs.inertial import inertial_inputs
+    sc = load_scenario("comparisons/scenarios/paper-tree-slew.toml", variant="ci",
+                       overrides=["solver.inertial_loads=true"])
+    sim = Simulator(sc)
+    rng = np.random.default_rng(3)
+    nf = sim.n_free
+    q = sim.q0.copy()
+    q[3:7] = rng.standard_normal(4)
+    q[3:7] /= np.linalg.norm(q[3:7])
+    q[7:] = rng.uniform(-1.0, 1.0, nf)
+    v = rng.uniform(-0.7, 0.7, 6 + nf)
+    rows = sim.inl_rows
+    u = np.zeros(sim.n_in)
+    c0 = sim.plant.inputs.i_inertial
+    inertial_inputs(sim.packed, q, v, rows, u, c0)
+    vb, wb = v[:3], v[3:6]
+
+    def pose(t):
+        """Body rotations and origins at time t of the zero-acceleration motion."""
+        qt = q.copy()
+        qt[7:] = q[7:] + t * v[6:]
+        # root: R(t) = R exp(t [w]); r(t) = r + int_0^t R(s) v_b ds (Gauss-Legendre, 8 points)
+        Rq = quat_to_matrix(q[3:7])
+        xs, ws = np.polynomial.legendre.leggauss(8)
+        s = 0.5 * t * (xs + 1.0)
+        qt[0:3] = q[0:3] + 0.5 * t * sum(wi * (Rq @ exp_so3(si * wb) @ vb) for si, wi in zip(s, ws))
+        qt[3:7] = matrix_to_quat(Rq @ exp_so3(t * wb))
+        k = rb.forward_kinematics(sim.tree, qt)
+        return k.R, k.r
+
+    d = 2e-4
+    (Rm, rm), (R_, r_), (Rp, rp) = pose(-d), pose(0.0), pose(d)
+    for j, b in enumerate(rows):
+        w = u[c0 + 12 * j:c0 + 12 * (j + 1)]
+        a0, al, s6 = w[:3], w[3:6], w[6:]
+        A = np.array([[s6[0], s6[3], s6[4]], [s6[3], s6[1], s6[5]], [s6[4], s6[5], s6[2]]])
+        for x in np.vstack([np.zeros(3), np.eye(3)]):
+            P = [Ri[b] @ x + ri[b] for Ri, ri in ((Rm, rm), (R_, r_), (Rp, rp))]
+            fd = (P[2] - 2 * P[1] + P[0]) / d ** 2
+            field = R_[b] @ (a0 + np.cross(al, x) + A @ x)
+            assert np.linalg.norm(fd - field) < 1e-5 * max(1.0, np.linalg.norm(field)), (b, x, fd, field)

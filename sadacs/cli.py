@@ -234,7 +234,9 @@ def cmd_simulate(args) -> int:
     if not args.quiet:
         print(f"{sc.name}: {c['steps']} steps, {c['rhs_evals']} RB evaluations, {c['eigensolutions']} "
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
-              f"loop {c['loop_s']:.3f} s -> {out}", file=sys.stderr)
+              f"loop {c['loop_s']:.3f} s"
+              + (f", numba compilation {c['compile_s']:.1f} s" if c.get("compile_s", 0.0) >= 0.05 else "")
+              + f" -> {out}", file=sys.stderr)
     if log is not None:
         _write_json(log, {"complete": True, "counters": c, "updates": res.updates, "warnings": res.warnings,
                           "sampled_loop": stability.to_dict() if stability else None})

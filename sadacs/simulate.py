@@ -42,6 +42,7 @@ requested channels are recovered.
 from __future__ import annotations
 
 import contextlib
+import logging
 import time
 
 import numpy as np
@@ -59,6 +60,8 @@ from .rotations import quat_to_matrix
 from .scenario import Scenario
 from .scene import Scene, initial_state, rigid_tree  # noqa: F401 (likewise)
 from .system import System
+
+_log = logging.getLogger("sadacs")       # progress of long work (the CLI shows INFO on stderr)
 
 
 #: a gimbal whose first and third free axes are this close to parallel (|cos| or |sin| of the
@@ -245,11 +248,24 @@ class Simulator(Scene):
         ``loop="compiled"`` (default) runs the samples between segment boundaries (input
         tables, steps with a load breakpoint inside, mode updates) in one numba call
         (:func:`sadacs.loop.run_samples`); ``loop="python"`` runs every sample here, the
-        readable statement of the same arithmetic (tests hold the two equal to rounding)."""
+        readable statement of the same arithmetic (tests hold the two equal to rounding).
+        ``counters["compile_s"]``: numba's compilation of the compiled loop in this run (its
+        first in a fresh installation; a load from numba's disk cache otherwise), not in
+        ``loop_s``."""
         if loop not in ("compiled", "python"):
             raise ValueError(f"loop must be 'compiled' or 'python', not {loop!r}")
-        with _one_blas_thread():
-            return self._run(progress, loop)
+        from numba.core import event
+
+        # numba's compilations in the run (the first in a fresh installation; none once its disk
+        # cache holds the kernels) are timed apart: loop_s is the simulation's time
+        timer = event.TimingListener()
+        with _one_blas_thread(), event.install_listener("numba:compile", timer):
+            res = self._run(progress, loop)
+        comp = timer.duration if timer.done else 0.0
+        for c in (res.counters, self.counters):
+            c["compile_s"] = comp
+            c["loop_s"] = max(c.get("loop_s", 0.0) - comp, 0.0)
+        return res
 
     def _run(self, progress, loop) -> SimulationResult:
         t_start = time.perf_counter()
@@ -376,6 +392,7 @@ class Simulator(Scene):
             merge_free = np.array(at, float)
 
         k = 0
+        warned = [False]
         try:
             while True:
                 if k < N and (U3 is None or k >= k0 + len(U3)):
@@ -388,6 +405,11 @@ class Simulator(Scene):
                     k_stop = min(k0 + len(U3), nxt) if k < N else N + 1
                     if k_stop == N:
                         k_stop = N + 1
+                    if not warned[0]:
+                        if _loop_needs_compiling():
+                            _log.info("compiling the sample loop (numba, once per installation: about a minute; "
+                                      "kept in sadacs/__pycache__) ...")
+                        warned[0] = True
                     code, kk, nsteps = self._run_kernel(fast, k, k_stop, N, times, q, v, U3, k0, fb, eta, etad,
                                                         u_prev, u_rate, passive, has_ctrl, merge_free, thr, env_acc,
                                                         out)
@@ -840,6 +862,19 @@ class Simulator(Scene):
 
 
 _BLAS = None
+
+
+def _loop_needs_compiling() -> bool:
+    """Whether the compiled loop's first call will compile it: no signature in this process and
+    no entry for the current sources in numba's disk cache (numba's private cache API; False
+    when it cannot tell)."""
+    d = _loop.run_samples
+    if d.signatures:
+        return False
+    try:
+        return not d._cache._cache_file._load_index()
+    except Exception:           # noqa: BLE001 - a numba without this API: say nothing
+        return False
 
 
 def _blas_controller():

@@ -261,12 +261,22 @@ def cmd_linearize(args) -> int:
         print(f"  {len(out['zeros'])} input -> output pairs with signal, {len(out['no_signal'])} without "
               f"(noise floor {out['noise_floor']:.2g}); pole-zero pairs within "
               f"{out['cancellation_tol']:.3g} x |pole| cancelled; poles removed from {len(out['cancelled'])} pairs")
-        for k, z in list(out["zeros"].items())[:12]:
+        shown = list(out["zeros"].items())[:LINEARIZE_PAIRS_SHOWN]
+        for k, z in shown:
             # one entry per conjugate pair (its frequency) or real zero (its value)
             zz = [f"{x[1] / (2 * np.pi):.4g}" if x[1] > 0 else f"real {x[0] / (2 * np.pi):.4g}"
                   for x in z if x[1] > 0 or x[1] == 0]
-            print(f"  zeros {k} (Hz): " + (", ".join(zz[:8]) or "none"))
+            more = f" (+{len(zz) - 8} more)" if len(zz) > 8 else ""
+            print(f"  zeros {k} (Hz): " + (", ".join(zz[:8]) or "none") + more)
+        if len(out["zeros"]) > len(shown):
+            print(f"  ... {len(out['zeros']) - len(shown)} more pairs with signal: --json lists every pair")
+        if len(flex) > 15:
+            print(f"  ({len(flex) - 15} more flexible poles: --json)")
     return 0
+
+
+#: input -> output pairs whose zeros ``sadacs linearize`` prints (``--json``: all)
+LINEARIZE_PAIRS_SHOWN = 12
 
 
 def cmd_sweep(args) -> int:

@@ -78,10 +78,26 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: b
                     f"(a sampled loop gone unstable: see the control period solver.step and the "
                     f"retained modes) or the loads are beyond small deflections")
     if rigid_df is not None:
-        for c in cols:
-            if quantity(c) != "angle" or c not in rigid_df.columns or ".rigid" in c or ".attitude." in c:
+        tr = rigid_df["t"].to_numpy()
+        both = [c for c in cols if c in rigid_df.columns]
+        # a sensor's flexible rotation: the angle of the relative rotation R_rigid^T R_run (a
+        # difference of rotation vectors is no rotation where a body turns past half a turn)
+        for ch in sorted({channel_of(c) for c in both if ".rot." in c}):
+            J = [f"{ch}.{k}" for k in "xyz"]
+            if not all(k in both for k in J):
                 continue
-            f = df[c].to_numpy() - np.interp(t, rigid_df["t"].to_numpy(), rigid_df[c].to_numpy())
+            rig = np.column_stack([np.interp(t, tr, rigid_df[k].to_numpy()) for k in J])
+            ang = _relative_angle(_rotvec_to_matrix(rig), _rotvec_to_matrix(df[J].to_numpy()))
+            i = int(np.argmax(ang)) if len(ang) else 0
+            if len(ang) and ang[i] > FLEX_ROTATION_LIMIT:
+                causes.append(f"{label}: the flexible rotation of {ch} (relative to the rigid-only "
+                              f"response) reaches {ang[i]:.3g} rad at t = {t[i]:.4g} s, beyond "
+                              f"{FLEX_ROTATION_LIMIT:g} rad: not a small flexible rotation; the run "
+                              f"diverged or left the small-motion model")
+        for c in both:
+            if quantity(c) != "angle" or ".rigid" in c or ".attitude." in c or ".rot." in c:
+                continue
+            f = df[c].to_numpy() - np.interp(t, tr, rigid_df[c].to_numpy())
             if not len(f):
                 continue
             i = int(np.argmax(np.abs(f)))
@@ -91,3 +107,21 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: b
                               f"{FLEX_ROTATION_LIMIT:g} rad: not a small flexible rotation; the run "
                               f"diverged or left the small-motion model")
     return causes
+
+
+def _rotvec_to_matrix(P: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices of rotation vectors (n, 3) (Rodrigues)."""
+    th = np.linalg.norm(P, axis=1)
+    small = th < 1e-8
+    s = np.where(small, 1.0 - th ** 2 / 6, np.sin(th) / np.where(small, 1.0, th))
+    c = np.where(small, 0.5 - th ** 2 / 24, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
+    K = np.zeros((len(P), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -P[:, 2], P[:, 1], -P[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = P[:, 2], -P[:, 1], P[:, 0]
+    return np.eye(3) + s[:, None, None] * K + c[:, None, None] * (K @ K)
+
+
+def _relative_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Angle (n,) of Ra^T Rb."""
+    tr = np.einsum("nij,nij->n", Ra, Rb)
+    return np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))

@@ -128,6 +128,43 @@ def quantity(column: str) -> str:
 UNITS = {"angle": "rad", "rate": "rad/s", "length": "m"}
 
 
+def continuous_rotations(cols, X: np.ndarray) -> np.ndarray:
+    """X (n, len(cols)) with every rotation channel made continuous in time, so that two tables
+    can be differenced component by component where a body turns past half a turn: a rotation
+    vector (``sensor.*.rot``, in the ball |phi| <= pi) is replaced sample after sample by the
+    representative ``phi + 2 pi k phi/|phi|`` (integer k) nearest the previous one; a quaternion
+    (``body.*.attitude``) by the sign nearest the previous. Tables that start in one
+    representation then stay in it (a spinning hub's ``rot.z`` jumped by 2 pi and read as a
+    6.28 rad flexible part). Channels that never wrap are returned unchanged."""
+    X = np.array(X, float, copy=True)
+    groups: dict = {}
+    for j, c in enumerate(cols):
+        if c.endswith((".x", ".y", ".z", ".w")) and (".rot." in c or ".attitude." in c):
+            groups.setdefault(channel_of(c), {})[c.rsplit(".", 1)[1]] = j
+    for g, idx in groups.items():
+        if g.endswith(".rot") and all(k in idx for k in "xyz"):
+            J = [idx[k] for k in "xyz"]
+            P = X[:, J]
+            for i in range(1, len(P)):
+                p = P[i]
+                n = float(np.linalg.norm(p))
+                prev = float(np.linalg.norm(P[i - 1]))
+                if not (np.isfinite(n) and np.isfinite(prev)) or max(n, prev) < 0.5 * np.pi:
+                    continue               # far from the ball's rim: no other representative is near
+                u = p / n if n > 1e-12 else P[i - 1] / prev      # (a whole turn: the axis before)
+                k = np.round(float((P[i - 1] - p) @ u) / (2 * np.pi))
+                P[i] = p + 2 * np.pi * k * u
+            X[:, J] = P
+        elif g.endswith(".attitude") and all(k in idx for k in "wxyz"):
+            J = [idx[k] for k in "wxyz"]
+            Q = X[:, J]
+            for i in range(1, len(Q)):
+                if float(Q[i] @ Q[i - 1]) < 0:
+                    Q[i] = -Q[i]
+            X[:, J] = Q
+    return X
+
+
 def comparable(column: str) -> bool:
     """False for hinge ``rigid<k>`` columns: the reference has no rigid/flexible split."""
     ch = parse_channel(channel_of(column))
@@ -187,11 +224,12 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
     ``flex_signal`` (of the channel), ``own_signal``, ``own_flex_signal`` (of this component)."""
     cols = [c for c in (columns or fast_df.columns) if c != "t" and c in ref_df.columns]
     t = fast_df["t"].to_numpy()
-    B = align(t, None, ref_df["t"].to_numpy(), ref_df[cols].to_numpy())
-    A = fast_df[cols].to_numpy()
+    # rotations continuous in time before any interpolation or difference (continuous_rotations)
+    B = align(t, None, ref_df["t"].to_numpy(), continuous_rotations(cols, ref_df[cols].to_numpy()))
+    A = continuous_rotations(cols, fast_df[cols].to_numpy())
     has_flex = rigid_df is None or bool(rigid_df.attrs.get("flexible", True))
     if rigid_df is not None:
-        R = align(t, None, rigid_df["t"].to_numpy(), rigid_df[cols].to_numpy())
+        R = align(t, None, rigid_df["t"].to_numpy(), continuous_rotations(cols, rigid_df[cols].to_numpy()))
     else:
         R = np.zeros_like(B)
     Bf = B - R

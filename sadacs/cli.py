@@ -217,13 +217,15 @@ def cmd_simulate(args) -> int:
         log = log or out.with_name(f"{out.stem}.incomplete.json")
         if isinstance(e, SimulationInterrupted):
             _write_json(log, {"complete": False, "interrupted": {"time": e.time},
-                              "counters": e.partial.counters, "updates": e.partial.updates})
+                              "counters": e.partial.counters, "updates": e.partial.updates,
+                              "solver": sc.solver.model_dump(mode="json")})
             print(f"{sc.name}: INTERRUPTED: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
             return 130
         _write_json(log, {"complete": False, "failure": {"time": e.time, "where": e.where, "cause": e.cause},
                           "counters": e.partial.counters, "updates": e.partial.updates,
                           "warnings": e.partial.warnings,
-                          "sampled_loop": stability.to_dict() if stability else None})
+                          "sampled_loop": stability.to_dict() if stability else None,
+                          "solver": sc.solver.model_dump(mode="json")})
         print(f"error: {e}", file=sys.stderr)
         print(f"{sc.name}: INCOMPLETE run: table up to t = {e.time:.6g} s -> {part}, log -> {log}", file=sys.stderr)
         return 3
@@ -239,7 +241,8 @@ def cmd_simulate(args) -> int:
               + f" -> {out}", file=sys.stderr)
     if log is not None:
         _write_json(log, {"complete": True, "counters": c, "updates": res.updates, "warnings": res.warnings,
-                          "sampled_loop": stability.to_dict() if stability else None})
+                          "sampled_loop": stability.to_dict() if stability else None,
+                          "solver": sc.solver.model_dump(mode="json")})
     return 0
 
 

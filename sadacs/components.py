@@ -65,6 +65,7 @@ class FEComponent:
     elements: np.ndarray | None = None
     spec: dict = field(default_factory=dict)
     dofs_per_node: int = 3
+    lumped: tuple = ()      # (dofs, F, point, mass, inertia) of each lumped mass in M (with_lumped_masses)
 
     @property
     def n_nodes(self) -> int:
@@ -287,6 +288,7 @@ def with_lumped_masses(comp: FEComponent, masses) -> FEComponent:
     if not masses:
         return comp
     add = sp.lil_matrix((comp.n_dofs, comp.n_dofs))
+    lumped = []
     for k, lm in enumerate(masses):
         if comp.dofs_per_node == 6:
             F, dofs = patch_operator(comp.nodes, lm.ids, 6, lm.point)
@@ -296,10 +298,12 @@ def with_lumped_masses(comp: FEComponent, masses) -> FEComponent:
             dofs = patch_dofs(lm.ids, comp.dofs_per_node, translations_only=True)
         Mp = rigid_mass_matrix(lm.mass, np.zeros(3), lm.inertia)
         add[np.ix_(dofs, dofs)] = add[np.ix_(dofs, dofs)].toarray() + F.T @ Mp @ F
+        lumped.append((np.asarray(dofs), F, np.asarray(lm.point, float), float(lm.mass),
+                       np.asarray(lm.inertia, float)))
     M = (comp.M + add.tocsr()).tocsr()
     return FEComponent(comp.name, comp.nodes, 0.5 * (M + M.T).tocsr(), comp.K, comp.interfaces,
                        comp.sensors, comp.fixed_interface_modes, comp.elements, comp.spec,
-                       comp.dofs_per_node)
+                       comp.dofs_per_node, comp.lumped + tuple(lumped))
 
 
 def rigid_component(name: str, spec) -> RigidComponentModel:

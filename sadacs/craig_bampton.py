@@ -71,6 +71,11 @@ class ReducedComponent:
         The rigid motion's velocity-product loads on the flexible model
         (``solver.inertial_loads``, :mod:`sadacs.inertial`) are ``-accel_loads @ w``. A delivered
         Craig-Bampton model has no nodes: only its rigid columns (0-5) are known, the others 0.
+    accel_static : (2, 12, 12) or None: the static compliances of those fields' loads on the
+        interior with the interfaces held, complete (``f^T K_II^-1 f``) and through the kept
+        fixed-interface modes (``f^T Phi Omega^-2 Phi^T f``): how much of a field's static
+        response the component's modes carry (:func:`sadacs.inertial.inertial_coverage`); None
+        for rigid and delivered components.
     """
     name: str
     M: np.ndarray
@@ -90,6 +95,7 @@ class ReducedComponent:
     rigid: bool
     shapes: np.ndarray | None = None
     accel_loads: np.ndarray | None = None
+    accel_static: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -250,10 +256,19 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
     mass, com, inertia = mass_properties_from_rigid_mass(G.T @ (M @ G))
     # the inertia forces of the twelve unit acceleration fields, T^T M X (T: the reduction's
     # nodal shapes: interior rows [Phi, Psi], slave rows [0, Td])
-    MX = M @ np.hstack([G, linear_fields(comp.nodes, d)])
+    X_lin = linear_fields(comp.nodes, d)
+    MX = M @ np.hstack([G, X_lin])
+    _lumped_linear_fields(comp, X_lin, MX)
     acc = np.zeros((n, 12))
     acc[:n_f] = Phi.T @ MX[interior]
     acc[n_f:] = Psi.T @ MX[interior] + Td.T @ MX[slave_dofs]
+    # the fields' static interior responses with the interfaces held: complete (K_II^-1) and
+    # through the kept fixed-interface modes (Phi Omega^-2 Phi^T), as compliance matrices
+    fI = MX[interior]
+    stat = np.zeros((2, 12, 12))
+    stat[0] = fI.T @ lu.solve(fI)
+    P = acc[:n_f] / np.sqrt(np.where(w2 > 0, w2, np.inf))[:, None]
+    stat[1] = P.T @ P
     # full shapes: the nodal translations (3N, n), whatever the DOF per node
     shapes = shapes_at(patch_dofs(np.arange(n_nodes), d, translations_only=True)) if keep_shapes else None
     return ReducedComponent(
@@ -261,7 +276,7 @@ def reduce_component(comp: FEComponent, keep_shapes: bool = False) -> ReducedCom
         tuple(i.name for i in comp.interfaces), np.array([i.point for i in comp.interfaces]), imaps,
         tuple(s.name for s in comp.sensors),
         np.array([s.point for s in comp.sensors]).reshape(-1, 3), smaps,
-        mass, com, inertia, n_nodes, False, shapes, acc)
+        mass, com, inertia, n_nodes, False, shapes, acc, 0.5 * (stat + stat.transpose(0, 2, 1)))
 
 
 def linear_fields(points: np.ndarray, dofs_per_node: int = 3) -> np.ndarray:
@@ -275,6 +290,35 @@ def linear_fields(points: np.ndarray, dofs_per_node: int = 3) -> np.ndarray:
         if i != j:
             X[j::d, k] += points[:, i]
     return X
+
+
+def _lumped_linear_fields(comp: FEComponent, X_lin: np.ndarray, MX: np.ndarray) -> None:
+    """Correct ``MX = M X`` (ndof, 12) in place for the lumped masses M holds as ``F^T M_p F``
+    (:func:`sadacs.components.with_lumped_masses`). A mass rides on its patch's rigid fit, exact
+    for the rigid fields, but the fit of a linear field ``E x`` has no rotation (E is
+    symmetric), which would leave out the mass's own spin term and add a spurious one. Its
+    inertia forces under ``E x`` are those of a rigid body about its point p: the force ``m E p``
+    and the moment ``eps (S_p E)``, ``S_p = tr(J)/2 I - J`` (:func:`rigid_accel_loads`), applied
+    through ``F^T``."""
+    for dofs, F, point, mass, inertia in comp.lumped:
+        Mp = rigid_mass_matrix(mass, np.zeros(3), inertia)
+        MX[dofs, 6:] -= F.T @ (Mp @ (F @ X_lin[dofs]))
+        # the rigid body's closed form about its own point (coordinates relative to p), with the
+        # field E x = E p + E (x - p): the uniform part is a translation of the mass
+        about = rigid_accel_loads(Mp)                       # (6, 12), fields about p
+        for k in range(6):
+            w = np.zeros(12)
+            w[6 + k] = 1.0
+            E = _SYM[k]
+            w[:3] = E @ point                                # E p: uniform over the mass
+            MX[dofs, 6 + k] += F.T @ (about @ w)
+
+
+_SYM = []
+for _i, _j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)):
+    _E = np.zeros((3, 3))
+    _E[_i, _j] = _E[_j, _i] = 1.0
+    _SYM.append(_E)
 
 
 def rigid_accel_loads(M6: np.ndarray) -> np.ndarray:
@@ -595,6 +639,8 @@ def save_reduced(path: Path, rc: ReducedComponent, key: str | None = None,
         "sensor_names": rc.sensor_names, "mass": rc.mass, "n_nodes": rc.n_nodes, "rigid": rc.rigid}))
     if rc.shapes is not None:
         arrays["shapes"] = rc.shapes
+    if rc.accel_static is not None:
+        arrays["accel_static"] = rc.accel_static
     if key is not None:
         if key_text is None or key_digest(key_text) != key:
             raise ValueError("save_reduced: key must be the sha256 of key_text")
@@ -616,10 +662,11 @@ def load_reduced(path: Path, key: str | None = None, key_text: str | None = None
         meta = json.loads(str(z["meta"]))
         kw = {f: z[f] for f in _FIELDS}
         shapes = z["shapes"] if "shapes" in z.files else None
+        stat = z["accel_static"] if "accel_static" in z.files else None
     rc = ReducedComponent(
         name=meta["name"], n_fixed=meta["n_fixed"], interface_names=tuple(meta["interface_names"]),
         sensor_names=tuple(meta["sensor_names"]), mass=meta["mass"], n_nodes=meta["n_nodes"],
-        rigid=meta["rigid"], shapes=shapes, **kw)
+        rigid=meta["rigid"], shapes=shapes, accel_static=stat, **kw)
     _check_consistent(rc)
     return rc
 
@@ -634,6 +681,7 @@ def _check_consistent(rc: ReducedComponent) -> None:
           and rc.com.shape == (3,) and rc.inertia.shape == (3, 3)
           and (rc.shapes is None or rc.shapes.shape == (3 * rc.n_nodes, n))
           and rc.accel_loads is not None and rc.accel_loads.shape == (n, 12)
+          and (rc.accel_static is None or rc.accel_static.shape == (2, 12, 12))
           and all(np.isfinite(a).all() for a in (rc.M, rc.K, rc.omega_fixed)))
     if not ok:
         raise ValueError(f"inconsistent reduction entry for {rc.name!r}")
@@ -653,7 +701,7 @@ _LOADED_LOCK = threading.Lock()
 
 def _read_only(rc: ReducedComponent) -> ReducedComponent:
     """The entry's arrays made read-only: one object is shared by every simulator of the process."""
-    for f in (*_FIELDS, "shapes"):
+    for f in (*_FIELDS, "shapes", "accel_static"):
         a = getattr(rc, f)
         if isinstance(a, np.ndarray):
             a.setflags(write=False)

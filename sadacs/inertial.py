@@ -10,7 +10,10 @@ axes, about the body origin) of the undeformed rigid tree accelerates as
 
 and the part of (a_O, alpha) linear in the generalised accelerations is a motion of the
 mechanism (a zero-frequency mode of the merged model, mass-orthogonal to every flexible mode,
-so it loads none). What remains, the field at zero generalised accelerations (``J_dot q_dot``),
+so it loads none: exactly at the merge angles; between mode updates the modes are those of a
+configuration up to one threshold away, and a leak of order (angle change) x (generalised
+accelerations) remains, as for every load the FB sees). What remains, the field at zero
+generalised accelerations (``J_dot q_dot``),
 is held by internal forces that deform the structure: for each body the twelve numbers
 
     w_b = [a_O (3) | alpha (3) | (w w' - |w|^2 I) as six coefficients of the symmetric fields]
@@ -20,7 +23,15 @@ is held by internal forces that deform the structure: for each body the twelve n
 that only the flexible model reads: the modal forces, eq 23's quasi-static residual, the mode
 updates' equilibrium. The rigid solver has them already. Left out still: the Coriolis and
 centrifugal terms of the deformation itself (first order in it: ``2 w x u_dot``, the
-softening ``w x (w x u)``) and geometric stiffening.
+softening ``w x (w x u)``), geometric stiffening, and the deformation's effect on the rigid
+motion (the rigid tree has the undeformed bodies' mass properties).
+
+The loads act through each body's component modes: a Craig-Bampton model that keeps no
+stretching shape (a beam whose fixed-interface modes are all bending and torsion) carries no
+stretch, and eq 23 does not make up for component modes that were never kept. A delivered
+Craig-Bampton model has no nodes: only its rigid columns are known, and its centrifugal field
+``w x (w x x)`` is dropped (a run warns). :func:`inertial_coverage` measures the first; the
+Simulator warns where a body's kept modes hold little of a spin's static response.
 
 The velocity-product accelerations are the rigid kernels' ``C = V_parent x_m (S q_dot)`` terms
 summed from the root (whose own is zero: the root's body-frame twist held constant), in the
@@ -96,6 +107,57 @@ def fields_at(I, F, W, nl, q, v, rows, u, c0):
     """The fields at the state (q, v) (computes the link kinematics into W first)."""
     _kin(I, F, q[7:], v, W, nl, True)
     _fields_into(I, F, W, nl, rows, np.empty((nl, 6)), np.empty((3, 3)), np.empty(3), np.empty(3), u, c0)
+
+
+#: below this share of a spin's static response carried by a body's kept modes, a run warns
+COVERAGE_WARN = 0.5
+
+
+def spin_field(axis) -> np.ndarray:
+    """The 12 field coefficients of a unit spin about ``axis`` (body axes): ``w w' - I``."""
+    e = np.asarray(axis, float) / np.linalg.norm(axis)
+    A = np.outer(e, e) - np.eye(3)
+    w = np.zeros(N_FIELD)
+    w[6:] = [A[0, 0], A[1, 1], A[2, 2], A[0, 1], A[0, 2], A[1, 2]]
+    return w
+
+
+def inertial_coverage(comp, w) -> float:
+    """The share (0..1) of the static interior response to the field ``w`` (12 coefficients) that
+    the component's kept fixed-interface modes carry, in compliance (energy); nan without the
+    integrals (rigid and delivered components)."""
+    st = getattr(comp, "accel_static", None)
+    if st is None:
+        return float("nan")
+    full = float(w @ st[0] @ w)
+    return float(w @ st[1] @ w) / full if full > 0 else 1.0
+
+
+def inertial_warnings(system) -> list[str]:
+    """What ``solver.inertial_loads`` cannot load in this system: delivered Craig-Bampton bodies
+    (no nodes: their centrifugal field is dropped) and bodies whose kept modes carry less than
+    ``COVERAGE_WARN`` of the static response to a spin about one of their axes (among the axes
+    whose spin deforms the body at least a tenth as much as the worst)."""
+    out = []
+    for b, c in enumerate(system.comps):
+        if c.rigid:
+            continue
+        name = system.scenario.bodies[b].name
+        cname = system.scenario.bodies[b].component
+        if c.accel_static is None:
+            out.append(f"inertial loads: body {name!r} (component {cname!r}) is a delivered Craig-Bampton "
+                       f"model without nodes: its centrifugal field w x (w x x) is not loaded, only its "
+                       f"origin's acceleration")
+            continue
+        full = [float(spin_field(e) @ c.accel_static[0] @ spin_field(e)) for e in np.eye(3)]
+        for k, e in enumerate(np.eye(3)):
+            cov = inertial_coverage(c, spin_field(e))
+            if full[k] >= 0.1 * max(full) and cov < COVERAGE_WARN:
+                out.append(f"inertial loads: body {name!r}: its {c.n_fixed} fixed-interface modes carry "
+                           f"{100 * cov:.0f} % of the static response to a spin about its {'xyz'[k]} axis "
+                           f"(a stretch they have no shape for); components.{cname}.fixed_interface_modes "
+                           f"larger keeps it (the reference's component modes are the same)")
+    return out
 
 
 def inertial_inputs(packed, q, v, rows, out, c0: int) -> None:

@@ -50,7 +50,7 @@ import numpy as np
 from . import loop as _loop
 from . import rigid as rb
 from .rigid.so3 import quat_of, rotvec_of_composition
-from .inertial import inertial_inputs
+from .inertial import inertial_inputs, inertial_warnings
 from .flexible import CARRY_MODES, FlexibleModel, build_flexible, component_damping, map_state, step_modal
 from .memo import by_identity
 from .merge import merge
@@ -132,6 +132,8 @@ class Simulator(Scene):
         equilibrium, or the "total" displacement). ``inertial_loads``: override
         ``solver.inertial_loads`` (the rigid motion's velocity-product loads on the FB)."""
         t0 = time.perf_counter()
+        if inertial_loads is not None and not isinstance(inertial_loads, (bool, np.bool_)):
+            raise TypeError(f"inertial_loads must be True, False or None, got {inertial_loads!r}")
         if inertial_loads is not None and bool(inertial_loads) != scenario.solver.inertial_loads:
             scenario = scenario.model_copy(update={"solver": scenario.solver.model_copy(
                 update={"inertial_loads": bool(inertial_loads)})})
@@ -166,6 +168,8 @@ class Simulator(Scene):
         self.flexible = s.flexible and flexible and sc.solver.flexible
         # the bodies whose velocity-product fields drive the FB (solver.inertial_loads): rigid rows
         self.inl_rows = np.array([self.pos[b] for b in self.plant.inputs.inertial], np.int64)
+        #: warnings every run of this setup carries (what the inertial loads cannot load)
+        self.setup_warnings = inertial_warnings(s) if len(self.inl_rows) and self.flexible else []
         self.mode_cache: dict = {}
         self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
@@ -548,7 +552,7 @@ class Simulator(Scene):
         # the modes the run integrated from its start (a mode update may keep more, never fewer)
         counters["retained_modes"] = int(self.fb.r) if self.fb is not None else 0
         return SimulationResult(times, list(self.columns), out, counters, updates,
-                                self.envelope_warnings(env))
+                                self.envelope_warnings(env) + list(self.setup_warnings))
 
     # -- the compiled loop's static arguments --------------------------------------------------------
     def _kernel_plan(self, watch, mom, P_env) -> dict:

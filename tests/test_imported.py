@@ -342,6 +342,10 @@ def test_delivered_craig_bampton_model_reproduces_the_component(tmp_path):
     smap = rc_cb.sensor_maps.copy()
     smap[:, :, :nf] *= sign
     assert np.allclose(smap, rc.sensor_maps, atol=1e-8 * np.abs(rc.sensor_maps).max())
+    # the inertial loads know only its rigid columns (no nodes): a run with them says so
+    from sadacs.inertial import inertial_warnings
+    assert any("'panel'" in w and "delivered" in w for w in inertial_warnings(system_cb))
+    assert not any("delivered" in w for w in inertial_warnings(system))
     # truncation keeps the lowest modes
     raw["components"]["plate"]["fixed_interface_modes"] = 3
     rc3 = build_system(parse_scenario(raw), cache_dir=False).comps[cb.body_index("panel")]

@@ -52,6 +52,21 @@ def test_component_integrals_are_the_rigid_bodys_on_its_rigid_motions():
     assert np.allclose(arm.accel_loads[:, :6], arm.M)
 
 
+def test_a_lumped_masss_spin_moment_is_its_own():
+    """A lumped mass with an inertia J rides on its patch's rigid fit, which has no rotation
+    under a symmetric linear field: its share of the integrals is the rigid body's about its
+    point, the force m E p and the moment eps(S_p E), S_p = tr(J)/2 I - J. Checked through the
+    identity above, which holds only with that share (off by 0.013 x J's scale without it)."""
+    sim = Simulator(load_scenario(ROD, overrides=[
+        "solver.inertial_loads=true",
+        "components.rod.masses=[{point = [0.9, 0.0, 0.0], mass = 2.0, "
+        "inertia = [[0.02, 0.0, 0.0], [0.0, 0.005, 0.0], [0.0, 0.0, 0.01]]}]"]))
+    rod = sim.system.comps[sim.system.body_index("rod")]
+    R = _rigid_coordinates(rod)
+    A = rod.accel_loads
+    assert np.abs(R.T @ A - rigid_accel_loads(R.T @ rod.M @ R)).max() < 1e-10 * np.abs(A).max()
+
+
 def test_spinning_rod_stretches_as_the_closed_form_at_second_order_in_the_mesh():
     """A rod on a rigid arm spinning at 50 rad/s about the hub: its tip stretch from the
     centrifugal load, with root radius 0 (the linear field w x (w x x) alone) and 2 m (plus the
@@ -156,3 +171,37 @@ def test_fields_are_the_classical_accelerations_at_zero_generalised_acceleration
             fd = (P[2] - 2 * P[1] + P[0]) / d ** 2
             field = R_[b] @ (a0 + np.cross(al, x) + A @ x)
             assert np.linalg.norm(fd - field) < 1e-5 * max(1.0, np.linalg.norm(field)), (b, x, fd, field)
+
+
+def test_a_run_warns_where_the_component_modes_hold_no_stretch():
+    """The spin-up beam keeps 10 fixed-interface modes, all bending and torsion: none carries
+    its centrifugal stretch (1.65e-4 m at the tip by hand), which the loads then cannot produce;
+    eq 23 does not make up for component modes never kept. The run says so for spins about y
+    and z (not about the beam's own axis); with 20 modes the stretch is kept (an axial mode
+    among them: 98 % of the hand value at the end of the ci run, 3.4 rad/s) and the warning
+    goes."""
+    from sadacs.inertial import inertial_coverage, spin_field
+    sc = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
+                       overrides=["solver.inertial_loads=true", "solver.duration=4.0"])
+    sim = Simulator(sc)
+    beam = sim.system.comps[sim.system.body_index("beam")]
+    assert inertial_coverage(beam, spin_field([0, 0, 1])) < 0.01
+    res = sim.run()
+    assert sum("fixed-interface modes carry" in w for w in res.warnings) == 2
+    assert np.abs(res.to_frame()["sensor.beam.tip.disp.x"]).max() < 1e-12
+    sc20 = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
+                         overrides=["solver.inertial_loads=true", "components.beam.fixed_interface_modes=20"])
+    sim20 = Simulator(sc20)
+    assert inertial_coverage(sim20.system.comps[sim20.system.body_index("beam")], spin_field([0, 0, 1])) > 0.9
+    res20 = sim20.run()
+    assert not any("fixed-interface modes carry" in w for w in res20.warnings)
+    df = res20.to_frame()
+    W = df["hinge.hub.rate3"].to_numpy()[-1]            # the base turns ~1e-5 rad: the beam's rate
+    hand = 77.42 * W ** 2 * 10.0 ** 3 / (3 * 1.8045e9)
+    assert df["sensor.beam.tip.disp.x"].to_numpy()[-1] == pytest.approx(hand, rel=0.05)
+
+
+def test_the_override_is_a_boolean():
+    sc = load_scenario(ROD)
+    with pytest.raises(TypeError):
+        Simulator(sc, inertial_loads="false")

@@ -194,3 +194,52 @@ def test_a_scene_without_flexible_bodies_has_no_flexible_signal():
     (r,) = compare_tables(truth, truth, 1.0, rigid_df=rigid)
     assert not r["flex_signal"] and not r["own_flex_signal"] and r["signal"]
     assert headline([r])[2] == "nrms"
+
+
+def test_rotation_channels_are_made_continuous_past_half_a_turn():
+    """A hub spinning at 5 rad/s about z: its rotation vector wraps from +pi to -pi, its
+    quaternion (w >= 0) flips sign. Made continuous, the rotation vector is the spin angle
+    itself, and two tables of one motion (one 0.045 rad ahead) differ by 0.045, not 2 pi."""
+    from comparisons.metrics import continuous_rotations
+    t = np.linspace(0.0, 3.0, 301)
+    cols = ["sensor.hub.c.rot.x", "sensor.hub.c.rot.y", "sensor.hub.c.rot.z",
+            "body.hub.attitude.w", "body.hub.attitude.x", "body.hub.attitude.y", "body.hub.attitude.z"]
+
+    def table(angle):
+        wrapped = np.mod(angle + np.pi, 2 * np.pi) - np.pi
+        q = np.stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)], axis=1)
+        q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+        return np.column_stack([0 * t, 0 * t, wrapped, q])
+
+    A = continuous_rotations(cols, table(5.0 * t))
+    B = continuous_rotations(cols, table(5.0 * t + 0.045))
+    assert np.allclose(A[:, 2], 5.0 * t, atol=1e-12)
+    assert np.abs(A - B).max() < 0.046
+    assert np.abs(table(5.0 * t) - table(5.0 * t + 0.045)).max() > 6.0      # as they were
+    # a table that never wraps is unchanged
+    small = table(0.3 * t)
+    assert np.array_equal(continuous_rotations(cols, small), small)
+
+
+def test_a_spinning_sensors_flexible_rotation_is_its_relative_rotation():
+    """A sensor on a hub spinning 3 turns in 10 s: its rotation vector wraps at pi and, near whole turns,
+    a run lagging the rigid-only response by 0.02 rad wraps two samples later (its components
+    then differ by 2 pi). A 0.01 rad tilt with that lag is a 0.022 rad flexible rotation (no
+    cause); a 0.5 rad tilt is refused."""
+    t = T
+    ang = 0.6 * np.pi * t                      # 3 turns in the 10 s run
+
+    def table(tilt, lag=0.0):
+        # R = Rz(ang - lag) Rx(tilt) as a rotation vector, via the quaternion
+        a = ang - lag
+        cz, sz, cx, sx = np.cos(a / 2), np.sin(a / 2), np.cos(tilt / 2), np.sin(tilt / 2)
+        q = np.stack([cz * cx, cz * sx, sz * sx, sz * cx], axis=1)
+        q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+        th = 2 * np.arccos(np.clip(q[:, 0], -1, 1))
+        k = np.where(th > 1e-12, th / np.maximum(np.sin(th / 2), 1e-300), 2.0)
+        P = q[:, 1:] * k[:, None]
+        return frame(**{f"sensor.hub.c.rot.{a}": P[:, i] for i, a in enumerate("xyz")})
+
+    rigid = table(0.0)
+    assert check_run(table(0.01, lag=0.02), _Sc, None, rigid) == []       # wraps 2 samples later
+    assert "not a small flexible rotation" in check_run(table(0.5), _Sc, None, rigid)[0]

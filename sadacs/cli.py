@@ -57,6 +57,7 @@ def _parse_angles(system, items: list[str]) -> np.ndarray:
 def cmd_modes(args) -> int:
     from .merge import merge
     from .modes import DIRECTIONS, component_effective_mass, system_modes, system_participation
+    from .inertial import inertial_coverage, spin_field
     from .scenario import load_scenario
     from .system import build_system
 
@@ -81,7 +82,11 @@ def cmd_modes(args) -> int:
                 "interface": em.interface, "point": em.point.tolist(), "hz": em.hz.tolist(),
                 "translation": em.effective[:, :3].tolist(), "rotation": em.effective[:, 3:].tolist(),
                 "total": em.total.tolist(), "fraction": em.fraction.tolist(),
-                "residual": em.residual.tolist()}}
+                "residual": em.residual.tolist()},
+            # the share of the static response to a unit spin about each component axis that the
+            # kept modes carry (solver.inertial_loads acts through them; None: rigid or delivered)
+            "spin_load_coverage": None if c.accel_static is None else
+            [inertial_coverage(c, spin_field(e)) for e in np.eye(3)]}
     angles = _parse_angles(system, args.angles)
     merged = merge(system, angles, springs=True)
     m = system_modes(merged, system, cutoff_hz=sc.solver.cutoff_hz, count=sc.solver.retained_modes)
@@ -123,6 +128,9 @@ def cmd_modes(args) -> int:
                 e = c["effective_mass"]
                 print(f"    effective mass kept about {e['interface']} (" + " ".join(DIRECTIONS) + "): "
                       + " ".join(f"{x:.1%}" for x in e["fraction"]))
+                if c["spin_load_coverage"] is not None:
+                    print("    static response to a spin about x y z carried by the kept modes "
+                          "(solver.inertial_loads): " + " ".join(f"{x:.1%}" for x in c["spin_load_coverage"]))
         s = out["system"]
         print(f"  system: {s['merged_coordinates']} merged coordinates, {s['rigid_modes']} rigid modes, "
               f"{s['retained']} retained (cutoff {sc.solver.cutoff_hz} Hz)")

@@ -30,8 +30,8 @@ The loads act through each body's component modes: a Craig-Bampton model that ke
 stretching shape (a beam whose fixed-interface modes are all bending and torsion) carries no
 stretch, and eq 23 does not make up for component modes that were never kept. A delivered
 Craig-Bampton model has no nodes: only its rigid columns are known, and its centrifugal field
-``w x (w x x)`` is dropped (a run warns). :func:`inertial_coverage` measures the first; the
-Simulator warns where a body's kept modes hold little of a spin's static response.
+``w x (w x x)`` is dropped (a run warns). :func:`inertial_coverage` measures the first, per
+spin axis, in ``sadacs modes``.
 
 The velocity-product accelerations are the rigid kernels' ``C = V_parent x_m (S q_dot)`` terms
 summed from the root (whose own is zero: the root's body-frame twist held constant), in the
@@ -109,10 +109,6 @@ def fields_at(I, F, W, nl, q, v, rows, u, c0):
     _fields_into(I, F, W, nl, rows, np.empty((nl, 6)), np.empty((3, 3)), np.empty(3), np.empty(3), u, c0)
 
 
-#: below this share of a spin's static response carried by a body's kept modes, a run warns
-COVERAGE_WARN = 0.5
-
-
 def spin_field(axis) -> np.ndarray:
     """The 12 field coefficients of a unit spin about ``axis`` (body axes): ``w w' - I``."""
     e = np.asarray(axis, float) / np.linalg.norm(axis)
@@ -135,28 +131,19 @@ def inertial_coverage(comp, w) -> float:
 
 def inertial_warnings(system) -> list[str]:
     """What ``solver.inertial_loads`` cannot load in this system: delivered Craig-Bampton bodies
-    (no nodes: their centrifugal field is dropped) and bodies whose kept modes carry less than
-    ``COVERAGE_WARN`` of the static response to a spin about one of their axes (among the axes
-    whose spin deforms the body at least a tenth as much as the worst)."""
+    (no nodes: their centrifugal field is dropped). Which spins a body's kept modes can follow is
+    ``sadacs modes``' business (:func:`inertial_coverage` per axis): a slender body's bending
+    modes carry none of its stretch, 1e-4 of its bending compliance under a tilted spin, which a
+    run-time warning would report on every beam and panel."""
     out = []
     for b, c in enumerate(system.comps):
-        if c.rigid:
+        if c.rigid or c.accel_static is not None:
             continue
         name = system.scenario.bodies[b].name
         cname = system.scenario.bodies[b].component
-        if c.accel_static is None:
-            out.append(f"inertial loads: body {name!r} (component {cname!r}) is a delivered Craig-Bampton "
-                       f"model without nodes: its centrifugal field w x (w x x) is not loaded, only its "
-                       f"origin's acceleration")
-            continue
-        full = [float(spin_field(e) @ c.accel_static[0] @ spin_field(e)) for e in np.eye(3)]
-        for k, e in enumerate(np.eye(3)):
-            cov = inertial_coverage(c, spin_field(e))
-            if full[k] >= 0.1 * max(full) and cov < COVERAGE_WARN:
-                out.append(f"inertial loads: body {name!r}: its {c.n_fixed} fixed-interface modes carry "
-                           f"{100 * cov:.0f} % of the static response to a spin about its {'xyz'[k]} axis "
-                           f"(a stretch they have no shape for); components.{cname}.fixed_interface_modes "
-                           f"larger keeps it (the reference's component modes are the same)")
+        out.append(f"inertial loads: body {name!r} (component {cname!r}) is a delivered Craig-Bampton "
+                   f"model without nodes: its centrifugal field w x (w x x) is not loaded, only its "
+                   f"origin's acceleration")
     return out
 
 

@@ -173,29 +173,26 @@ def test_fields_are_the_classical_accelerations_at_zero_generalised_acceleration
             assert np.linalg.norm(fd - field) < 1e-5 * max(1.0, np.linalg.norm(field)), (b, x, fd, field)
 
 
-def test_a_run_warns_where_the_component_modes_hold_no_stretch():
+def test_the_coverage_says_where_the_component_modes_hold_no_stretch():
     """The spin-up beam keeps 10 fixed-interface modes, all bending and torsion: none carries
     its centrifugal stretch (1.65e-4 m at the tip by hand), which the loads then cannot produce;
-    eq 23 does not make up for component modes never kept. The run says so for spins about y
-    and z (not about the beam's own axis); with 20 modes the stretch is kept (an axial mode
-    among them: 98 % of the hand value at the end of the ci run, 3.4 rad/s) and the warning
-    goes."""
+    eq 23 does not make up for component modes never kept. The coverage says so for spins about
+    y and z; with 20 modes the stretch is kept (an axial mode among them: 98 % of the hand value
+    at the end of the ci run, 3.4 rad/s)."""
     from sadacs.inertial import inertial_coverage, spin_field
     sc = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
                        overrides=["solver.inertial_loads=true", "solver.duration=4.0"])
     sim = Simulator(sc)
     beam = sim.system.comps[sim.system.body_index("beam")]
     assert inertial_coverage(beam, spin_field([0, 0, 1])) < 0.01
+    assert inertial_coverage(beam, spin_field([0, 1, 0])) < 0.01
     res = sim.run()
-    assert sum("fixed-interface modes carry" in w for w in res.warnings) == 2
     assert np.abs(res.to_frame()["sensor.beam.tip.disp.x"]).max() < 1e-12
     sc20 = load_scenario("comparisons/scenarios/spin-up-beam.toml", variant="ci",
                          overrides=["solver.inertial_loads=true", "components.beam.fixed_interface_modes=20"])
     sim20 = Simulator(sc20)
     assert inertial_coverage(sim20.system.comps[sim20.system.body_index("beam")], spin_field([0, 0, 1])) > 0.9
-    res20 = sim20.run()
-    assert not any("fixed-interface modes carry" in w for w in res20.warnings)
-    df = res20.to_frame()
+    df = sim20.run().to_frame()
     W = df["hinge.hub.rate3"].to_numpy()[-1]            # the base turns ~1e-5 rad: the beam's rate
     hand = 77.42 * W ** 2 * 10.0 ** 3 / (3 * 1.8045e9)
     assert df["sensor.beam.tip.disp.x"].to_numpy()[-1] == pytest.approx(hand, rel=0.05)

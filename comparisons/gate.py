@@ -262,6 +262,7 @@ def _applicable(name: str, spec: dict, defaults: dict, cache_dir=None) -> dict[s
         "eq 23 off": ["solver.residual=false"] if total and sc.solver.residual and retained < total else None,
         "no mode updates": ["solver.mode_updates=false"] if base is not None and base.counters.get("mode_updates", 0) else None,
         "half the modes": [f"solver.retained_modes={retained // 2}"] if retained > 1 else None,
+        "inertial loads off": ["solver.inertial_loads=false"] if sc.solver.inertial_loads else None,
     }
     out = {}
     if base is None:
@@ -281,7 +282,7 @@ def _applicable(name: str, spec: dict, defaults: dict, cache_dir=None) -> dict[s
     return out
 
 
-MUTANTS = ("flexible part off", "eq 23 off", "no mode updates", "half the modes")
+MUTANTS = ("flexible part off", "eq 23 off", "no mode updates", "half the modes", "inertial loads off")
 
 
 def run_mutants(scenarios=None, thresholds: Path = THRESHOLDS, baseline_path: Path = BASELINE,

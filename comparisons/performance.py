@@ -187,8 +187,10 @@ def main(argv=None):
         line("100 s of full-size paper-tree-slew <= 0.1 s including mode updates", f"{pt_total:.3f} s "
              f"({pt['mode_updates']} updates)", pt_total <= 0.1, "bench_simulate, loop cold (every update merges and solves)"),
         line("a mode update <= 1 ms on paper-tree-slew", f"{pt['update_ms']:.2f} ms (the model at the new angles "
-             f"{pt.get('update_model_ms', float('nan')):.2f} ms, the state carried across the rest)", pt["update_ms"] <= 1.0,
-             "median over the run's update configurations, timed as the run does it"),
+             f"{pt['update_model_ms']:.2f} ms, the state carried across the rest)", pt["update_ms"] <= 1.0,
+             "median over the run's update configurations, timed as the run does it") if "update_model_ms" in pt else
+        line("a mode update <= 1 ms on paper-tree-slew", f"{pt['update_ms']:.2f} ms", pt["update_ms"] <= 1.0,
+             "median over the run's update configurations (the model at the new angles, outside the run's context)"),
         line("1,000 gain variants of closed-loop-slew (ci) <= 1 min", f"{best_sweep:.0f} s "
              f"(1 process {s1 * scale:.0f} s, 2 workers {s2 * scale:.0f} s)", best_sweep <= 60,
              f"`sadacs sweep` over {args.points} kp values" + (", scaled to 1,000" if args.points != 1000 else "")),

@@ -63,8 +63,22 @@ class Merged:
     @cached_property
     def L_stack(self) -> np.ndarray:
         """(sum_b n_b, nx): the body maps stacked densely, ``L_stack @ x`` = every body's z_b in
-        body order (for the state carried across a mode update)."""
-        return np.vstack([Lb.toarray() for Lb in self.L])
+        body order (for the state carried across a mode update; the same as stacking
+        ``Lb.toarray()``, in one scatter of the unit entries and one compiled add per coupled
+        body: the stacking was a third of the carry on paper-tree-slew)."""
+        rows, cols, r0 = [], [], 0
+        for Lb in self.L:
+            rows.append(r0 + Lb.indep)
+            cols.append(Lb.start + np.arange(len(Lb.indep)))
+            r0 += Lb.n
+        A = np.zeros((r0, self.nx))
+        A[np.concatenate(rows), np.concatenate(cols)] = 1.0
+        r0 = 0
+        for Lb in self.L:
+            if len(Lb.dep):
+                _add_block(A, r0, Lb.dep, Lb.J, Lb.V)
+            r0 += Lb.n
+        return A
 
 
 def hinge_rotation(system: System, h: int, angles: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
@@ -253,6 +267,14 @@ def _static(system: System) -> _Static:
         st = _Static(system)
         object.__setattr__(system, "_merge_static", st)     # a cache on the frozen system
     return st
+
+
+@nb.njit(cache=True)
+def _add_block(A, r0, dep, J, V) -> None:
+    """``A[r0 + dep[d], J[c]] += V[d, c]`` (repeated indices add, as ``np.add.at``)."""
+    for d in range(V.shape[0]):
+        for c in range(V.shape[1]):
+            A[r0 + dep[d], J[c]] += V[d, c]
 
 
 @nb.njit(cache=True, error_model="numpy")

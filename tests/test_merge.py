@@ -311,3 +311,5 @@ def test_merge_equals_the_congruence_sum_of_its_body_maps(d, dtheta):
                         K[i, i] += hd.stiffness[a]
             assert np.allclose(m.M, M, rtol=0, atol=1e-13 * np.abs(M).max())
             assert np.allclose(m.K, K, rtol=0, atol=1e-13 * max(np.abs(K).max(), 1e-300))
+            # the dense stack of the body maps the mode updates carry the state through
+            assert np.array_equal(m.L_stack, np.vstack([Lb.toarray() for Lb in m.L]))

@@ -62,11 +62,16 @@ def cmd_compare(args) -> int:
         print(f"{summary['scenario']}: FAILED: " + "; ".join(summary["failed"]))
         return 3
     h, ref = summary["headline"], summary["reference"]
+    if summary.get("nothing_measured"):
+        from comparisons.compare import NOTHING_MEASURED
+        print(f"{summary['scenario']}: {NOTHING_MEASURED}")
+        return 0
     sp = {s["kind"]: s for s in summary["speed"]}
     what = "worst error (total motion, no flexible signal)" if h["metric"] == "nrms" else "worst flexible-part error"
+    speed = ("speedup " + ", ".join(f"{k} {v['speedup_warm']:.3g}x warm / {v['speedup_cold']:.3g}x cold"
+                                    for k, v in sp.items())) if sp else "no speedup (see the report)"
     print(f"{summary['scenario']}: {what} {h['value']:.3g} ({h['metric']}, {h['column']}); "
-          f"reference error {ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}); speedup "
-          + ", ".join(f"{k} {v['speedup_warm']:.3g}x warm / {v['speedup_cold']:.3g}x cold" for k, v in sp.items()))
+          f"reference error {ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}); {speed}")
     return 0
 
 

@@ -82,6 +82,10 @@ def main(argv=None) -> int:
             r = sp.get(k)
             return f"{r['speedup_warm']:.3g}x / {r['speedup_cold']:.3g}x" if r else "-"
         h, ref, c = d["headline"], d["reference"], d["counters"]
+        if h["value"] is None:
+            lines.append(f"| [{d['folder']}]({d['folder']}/report.md) | nothing measured (no channel has signal) "
+                         "| | | | | | | | | |")
+            continue
         lines.append(f"| [{d['folder']}]({d['folder']}/report.md) | {h['value']:.3g} | `{h['column']}` | "
                      f"{_flexible_off(d['folder'], h)} | "
                      f"{ref['error']:.3g} ({'converged' if ref['converged'] else 'NOT converged'}) | "

@@ -2,6 +2,8 @@
 with signal, failures reported as failures."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -181,3 +183,31 @@ def test_a_report_interrupted_while_rewritten_claims_nothing(hub_plate, tmp_path
                  "--repeats", "1"]) == 130
     assert "Traceback" not in capsys.readouterr().err
     assert not (folder / "report.md").exists() and not (folder / "summary.json").exists()
+
+
+def test_a_scene_that_does_not_move_measures_nothing(tmp_path):
+    """No output has signal: the report says nothing was measured and claims no error (it read
+    "0 (nrms, ``)", "converged", with speedups), no speedup files are written, and the command
+    line says so."""
+    s = compare_scenario("tests/data/still_beam.toml", tmp_path, repeats=1, progress=lambda m: None)
+    assert not s["failed"] and s["nothing_measured"]
+    assert s["headline"]["value"] is None and s["speed"] == []
+    assert not (tmp_path / "speedup.csv").exists() and not (tmp_path / "speedup.md").exists()
+    assert "Nothing was measured" in (tmp_path / "report.md").read_text()
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["compare", "tests/data/still_beam.toml", "--out", str(tmp_path / "cli"), "--repeats", "1",
+                     "-q"]) == 0
+    assert "Nothing was measured" in buf.getvalue()
+
+
+def test_a_spin_up_compare_says_why_it_has_no_speedup(tmp_path):
+    """The spin-up truth is the geometrically exact beam, not Exudyn: no speed ratio is computed,
+    and the report and the command line say so (the line ended in a bare "speedup ")."""
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["compare", f"{LIB}/spin-up-beam.toml", "--variant", "ci", "--out", str(tmp_path), "--repeats",
+                     "1", "-q"]) == 0
+    assert "no speedup (see the report)" in buf.getvalue()
+    assert "No speedup is reported" in (tmp_path / "report.md").read_text()
+    assert not (tmp_path / "speedup.csv").exists()

@@ -246,6 +246,8 @@ def cmd_simulate(args) -> int:
               f"eigensolutions, {c['mode_updates']} mode updates; setup {c['setup_s']:.3f} s, "
               f"loop {c['loop_s']:.3f} s"
               + (f", numba compilation {c['compile_s']:.1f} s" if c.get("compile_s", 0.0) >= 0.05 else "")
+              + (f", numba start-up and cached loop {c['load_s']:.2f} s" if c.get("load_s", 0.0) >= 0.01
+                 else "")
               + f" -> {out}", file=sys.stderr)
     if log is not None:
         _write_json(log, {"complete": True, "counters": c, "updates": res.updates, "warnings": res.warnings,

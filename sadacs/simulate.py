@@ -169,7 +169,8 @@ class Simulator(Scene):
         # the bodies whose velocity-product fields drive the FB (solver.inertial_loads): rigid rows
         self.inl_rows = np.array([self.pos[b] for b in self.plant.inputs.inertial], np.int64)
         #: warnings every run of this setup carries (what the inertial loads cannot load)
-        self.setup_warnings = inertial_warnings(s) if len(self.inl_rows) and self.flexible else []
+        self.setup_warnings = ((inertial_warnings(s) if len(self.inl_rows) else []) + undeformable_bodies(s)
+                               if self.flexible else [])
         self.mode_cache: dict = {}
         self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
@@ -253,9 +254,9 @@ class Simulator(Scene):
         tables, steps with a load breakpoint inside, mode updates) in one numba call
         (:func:`sadacs.loop.run_samples`); ``loop="python"`` runs every sample here, the
         readable statement of the same arithmetic (tests hold the two equal to rounding).
-        ``counters["compile_s"]``: numba's compilation of the compiled loop in this run (its
-        first in a fresh installation; a load from numba's disk cache otherwise), not in
-        ``loop_s``."""
+        ``counters["compile_s"]``: numba's compilations in this run (the compiled loop's first
+        in a fresh installation), ``counters["load_s"]``: the compiled loop's machine code loaded
+        from numba's disk cache (its first use in a process); neither is in ``loop_s``."""
         if loop not in ("compiled", "python"):
             raise ValueError(f"loop must be 'compiled' or 'python', not {loop!r}")
         from numba.core import event
@@ -264,11 +265,14 @@ class Simulator(Scene):
         # cache holds the kernels) are timed apart: loop_s is the simulation's time
         timer = event.TimingListener()
         with _one_blas_thread(), event.install_listener("numba:compile", timer):
+            start = self._start_numba()
             res = self._run(progress, loop)
         comp = timer.duration if timer.done else 0.0
+        inside = self.counters.get("load_s", 0.0)         # (the start-up is before the loop's clock)
         for c in (res.counters, self.counters):
             c["compile_s"] = comp
-            c["loop_s"] = max(c.get("loop_s", 0.0) - comp, 0.0)
+            c["load_s"] = start + inside
+            c["loop_s"] = max(c.get("loop_s", 0.0) - comp - inside, 0.0)
         return res
 
     def _run(self, progress, loop) -> SimulationResult:
@@ -630,7 +634,7 @@ class Simulator(Scene):
             e, Bm, Cm, D = fp["no_fb"]
             fbargs = (False, e, e, e, e, e, e, e, e, Bm, Cm, D)
         mom_state = np.array([fp["mom"]["ke_max"], fp["mom"]["impulse"]] if fp["mom"] is not None else [0.0, 0.0])
-        res = _loop.run_samples(
+        args = (
             k, k_stop, N, float(self.opts.step), int(self.opts.rigid_substeps), times,
             pk.I, pk.F, pk.work, pk.scratch, q, v,
             U3, k0, self.n_free, self.i_root, fp["wr_kb"], fp["wr_p"], fp["wr_c0"],
@@ -644,6 +648,9 @@ class Simulator(Scene):
             fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
             fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial)
+        if not _loop.run_samples.signatures:
+            self._load_loop(args)
+        res = _loop.run_samples(*args)
         if fp["mom"] is not None:
             fp["mom"]["ke_max"], fp["mom"]["impulse"] = float(mom_state[0]), float(mom_state[1])
         return res
@@ -665,6 +672,35 @@ class Simulator(Scene):
                 cur = hd.p_body
             rows.append(row)
         return np.array(rows, dtype=float).reshape(len(rows), s.n_free)
+
+    def _start_numba(self) -> float:
+        """numba's start-up in this process (its typing and target registries, 0.25 s here, paid
+        at the first compiled call of any kernel): done before the run and timed in
+        ``counters["load_s"]`` when the run would pay it (a single-body scene's setup calls no
+        kernel, and its first run's 50 steps read 'loop 0.29 s')."""
+        global _NUMBA_STARTED
+        if _NUMBA_STARTED:
+            return 0.0
+        from numba.core.registry import cpu_target
+        t0 = time.perf_counter()
+        cpu_target.typing_context.refresh()
+        cpu_target.target_context.refresh()
+        _NUMBA_STARTED = True
+        return time.perf_counter() - t0
+
+    def _load_loop(self, args) -> None:
+        """The compiled loop's first use in this process: its machine code loaded from numba's
+        disk cache (or compiled, in a fresh installation) before the call, timed apart in
+        ``counters["load_s"]`` (a compilation is ``compile_s``'s): the load is 0.25-0.5 s, and
+        a 50-step run's first call had read 'loop 0.29 s' in the command line."""
+        import numba
+        from numba.core import event
+        timer = event.TimingListener()
+        t0 = time.perf_counter()
+        with event.install_listener("numba:compile", timer):
+            _loop.run_samples.compile(tuple(numba.typeof(a) for a in args))
+        dt = time.perf_counter() - t0
+        self.counters["load_s"] = self.counters.get("load_s", 0.0) + max(dt - (timer.duration if timer.done else 0.0), 0.0)
 
     @staticmethod
     def envelope_warnings(env: dict | None) -> list[str]:
@@ -866,6 +902,7 @@ class Simulator(Scene):
 
 
 _BLAS = None
+_NUMBA_STARTED = False        # numba's registries loaded in this process (Simulator._start_numba)
 
 
 def _loop_needs_compiling() -> bool:
@@ -891,6 +928,22 @@ def _blas_controller():
 
 
 _ONE_BLAS_DEPTH = 0
+
+
+def undeformable_bodies(system) -> list[str]:
+    """Warnings for flexible bodies that cannot deform: no fixed-interface modes and a single
+    interface, so the Craig-Bampton model is the one constraint-mode block of that interface, a
+    rigid body (a cantilever with ``fixed_interface_modes = 0`` read exactly zero deflection,
+    without a word)."""
+    out = []
+    for b, c in enumerate(system.comps):
+        if c.rigid or c.n_fixed > 0 or len(c.interface_points) > 1:
+            continue
+        body = system.scenario.bodies[b]
+        out.append(f"body {body.name!r} (component {body.component!r}) cannot deform: it has no "
+                   f"fixed-interface modes and one interface, so its Craig-Bampton model is that "
+                   f"interface's rigid motion only (set components.{body.component}.fixed_interface_modes)")
+    return out
 
 
 @contextlib.contextmanager

@@ -398,3 +398,14 @@ def test_projection_residual_split_off_the_rigid_motions():
             assert still[f"residual_{q}"] < 1e-10 and still[f"residual_{q}_flexible"] < 1e-10
         out[old.r] = moved
     assert out[52]["residual_disp_flexible"] < 0.3 * out[6]["residual_disp_flexible"], out
+
+
+def test_a_body_that_cannot_deform_is_said():
+    """No fixed-interface modes and one interface: the Craig-Bampton model is rigid (exactly zero
+    deflection); the run says so, and does not when the body has modes."""
+    from sadacs.scenario import load_scenario
+    from sadacs.simulate import Simulator
+    still = "tests/data/still_beam.toml"
+    w0 = Simulator(load_scenario(still, ["components.beam.fixed_interface_modes=0"]), cache_dir=False).setup_warnings
+    assert len(w0) == 1 and "cannot deform" in w0[0] and "components.beam.fixed_interface_modes" in w0[0]
+    assert Simulator(load_scenario(still), cache_dir=False).setup_warnings == []

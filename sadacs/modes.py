@@ -98,24 +98,25 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
     K = merged.K * dd
     cols = _rigid_columns(merged, system, remove)
     n_r = len(cols)
-    MR = M @ (merged.rigid_basis[:, cols] / dsc[:, None])
-    # the dense factorisations below call LAPACK and BLAS directly: on these small matrices
-    # (54-dimensional complement of paper-tree-slew) the wrappers' checks and copies were a
-    # quarter of a mode update's eigensolution; the results are the same routines'
-    Z = _complement(MR)
+    # an M-orthonormal basis of the complement in one Cholesky factor of M: with M = Lc Lc^T and
+    # y = Lc^T x the mass inner product is Euclidean, the rigid motions are Lc^T R, and the
+    # trailing columns Q2 of their complete QR are an orthonormal basis of the complement, so
+    # Z = Lc^-T Q2 has Z^T M R = 0 and Z^T M Z = I; the eigenproblem is then in standard form,
+    # Z^T K Z v = omega^2 v, S = Z v (one factorisation of order nx instead of the complement's
+    # Gram matrix and its factor: 0.1 ms of a paper-tree-slew mode update). The dense
+    # factorisations call LAPACK and BLAS directly: on these small matrices (54-dimensional
+    # complement of paper-tree-slew) the wrappers' checks and copies were a quarter of the
+    # eigensolution; the results are the same routines'
+    Lc, info = lapack.dpotrf(M, lower=1, clean=1)
+    if info != 0:
+        raise ModeError("the merged mass matrix is not positive definite")
+    R = merged.rigid_basis[:, cols] / dsc[:, None]
+    Z = _complement(blas.dtrmm(1.0, Lc, R, side=0, lower=1, trans_a=1))       # complement of Lc^T R
     n = Z.shape[1]
     if n == 0:
-        return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, Z * dsc[:, None],
+        return SystemModes(np.zeros(0), np.zeros((M.shape[0], 0)), n_r, 0, np.zeros((M.shape[0], 0)),
                            (np.zeros((0, 0)), False), True)
-    # an M-orthonormal basis of the complement, Z <- Z Lm^-T with Lm Lm^T = Z^T M Z: the
-    # eigenproblem is then in standard form, Z^T K Z v = omega^2 v, S = Z v (what LAPACK's
-    # generalised drivers do by Cholesky inside, with one triangular solve instead of three)
-    Mz = Z.T @ M @ Z
-    Lm, info = lapack.dpotrf(0.5 * (Mz + Mz.T), lower=1, clean=1)
-    if info != 0:
-        raise ModeError("the merged mass matrix is not positive definite on the complement of the rigid "
-                        "motions")
-    Z = blas.dtrsm(1.0, Lm, Z, side=1, lower=1, trans_a=1)       # Z Lm^-T
+    Z = blas.dtrsm(1.0, Lc, Z, side=0, lower=1, trans_a=1)                     # Lc^-T Q2
     Kz = Z.T @ K @ Z
     Kz = 0.5 * (Kz + Kz.T)
     if not np.isfinite(Kz).all():       # (LAPACK's factorisations do not refuse NaN themselves)
@@ -153,9 +154,7 @@ def system_modes(merged: Merged, system, cutoff_hz: float | None = None, count: 
         raise ModeError("the merged stiffness is not positive definite on the complement of the "
                         "rigid motions (a mechanism)")
     chol = (c, False)
-    S = Z @ V
-    S = S / np.sqrt(np.einsum("ij,ij->j", S, M @ S))          # (1 to rounding: Z^T M Z = I)
-    S = S * dsc[:, None]                       # back to the merged coordinates
+    S = (Z @ V) * dsc[:, None]                 # back to the merged coordinates (S^T M S = I: Z^T M Z = I)
     Z = Z * dsc[:, None]                       # Z^T K Z and Z^T M R are unchanged by the scaling
     omega = np.sqrt(np.maximum(lam, 0.0))
     if count is not None:

@@ -52,7 +52,11 @@ def test_every_applicable_mutant_is_caught(baseline, tmp_path):
                 assert first.startswith(f"{n}: ") and "flex_nrms" in first, first
     # the part the method stands on is applicable and caught everywhere
     assert all(table[n]["flexible part off"][0] == "caught" for n in SCENARIOS)
-    assert all(table[n]["eq 23 off"][0] == "caught" for n in SCENARIOS)
+    # eq 23 everywhere but spinning-panels, whose loads are the rigid spin's own inertial field:
+    # its panels' truncated modes carry 0.00025 of that response (gate.md), below a mutant's
+    # applicability; what that scene stands on instead is the inertial loads
+    assert all(table[n]["eq 23 off"][0] == "caught" for n in SCENARIOS if n != "spinning-panels")
+    assert table["spinning-panels"]["inertial loads off"][0] == "caught"
     assert table["paper-tree-slew"]["no mode updates"][0] == "caught"
     # halving the retained modes is, with the residual (eq 23) on, below a mutant's applicability
     # (0.05 of the flexible excursion) in every library scene: measured 0.035 on paper-chain4 since

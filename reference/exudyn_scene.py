@@ -192,13 +192,19 @@ def _build(sim: Scene, opts: ReferenceSettings, modes_cache: dict) -> _Run:
         inputs.loads.append((mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mk, bodyFixed=True)), ir + 3,
                              lever if np.any(lever) else None))
 
-    # body loads at sensor points
+    # body loads at sensor points. On an FFRF body the marker is the patch's rigid fit, at the
+    # patch's centroid; the load's point is the sensor point, off the centroid by `offset` (half
+    # an element at a tip or corner): the force acts at the centroid and the torque load carries
+    # its moment offset x F. (The marker's localHT translation does not move where Exudyn applies
+    # a load: with it, a tip force's moment was lost, 13 % of a panel's tip deflection against
+    # the same wrench given at the centroid; tests/test_exudyn_transient.py)
     fe = fe_components(sc)
     for j, (bname, sname) in enumerate(sim.wrench_pairs):
         b = s.body_index(bname)
         bh = scene.bodies[b]
         comp = s.comps[b]
         p = comp.sensor_points[comp.sensor_index(sname)]
+        lever = None
         if bh.kind == "rigid":
             mk = mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=bh.object, localPosition=list(map(float, p))))
         else:
@@ -208,10 +214,11 @@ def _build(sim: Scene, opts: ReferenceSettings, modes_cache: dict) -> _Run:
             offset = (p - bh.origin) - xs.mean(axis=0)
             mk = mbs.AddMarker(eii.MarkerSuperElementRigid(
                 bodyNumber=bh.object, meshNodeNumbers=[int(k) for k in ids],
-                weightingFactors=[1.0 / len(ids)] * len(ids), localHT=exu.HT(translation=offset)))
+                weightingFactors=[1.0 / len(ids)] * len(ids)))
+            lever = offset if np.any(offset) else None
         c0 = ir + 6 + 6 * j
         inputs.loads.append((mbs.AddLoad(eii.LoadForceVector(markerNumber=mk, bodyFixed=True)), c0, None))
-        inputs.loads.append((mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mk, bodyFixed=True)), c0 + 3, None))
+        inputs.loads.append((mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mk, bodyFixed=True)), c0 + 3, lever))
 
     # sensor fit operators on the modal coordinates of FFRF bodies
     sensor_ops = {}

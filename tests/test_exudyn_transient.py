@@ -126,6 +126,53 @@ def test_rigid_limit_with_body_loads():
         assert e < tol, (c, e)
 
 
+def test_a_body_force_off_its_patch_centroid_acts_at_its_point():
+    """A body force at the plate's tip sensor (its node patch, the last element, has its centroid
+    half an element inboard) equals, in the reference, the same force at a sensor at that centroid
+    (the same patch) plus the torque d x F there: the force acts at its point. Exudyn applies a
+    load on a MarkerSuperElementRigid at the patch's fit whatever the marker's localHT says, and
+    the tip force's moment was lost to the deformation (tip deflection 13 % off on an outside
+    user's two-panel scene; the rigid limit above does not see it). The fast solver, which applies
+    the wrench at the point, is the same in both forms to rounding."""
+    import tomllib
+
+    from reference.exudyn_model import fe_components
+    from sadacs.scenario import apply_override, parse_scenario
+
+    F = np.array([0.0, 0.0, 20.0])
+
+    def scene(centroid=None):
+        raw = tomllib.loads((LIB / "hub-plate.toml").read_text())
+        for o in raw.pop("variants")["ci"]["overrides"]:
+            apply_override(raw, o)
+        pulse = {"kind": "pulse", "peak": 1.0, "start": 0.05, "duration": 0.1}
+        force = {"kind": "body_force", "body": "panel", "vector": F.tolist(), "profile": pulse}
+        raw["loads"] = [{**force, "sensor": "tip"}]
+        if centroid is not None:
+            lever = np.asarray(raw["components"]["plate"]["sensors"]["tip"]["point"], float) - centroid
+            raw["components"]["plate"]["sensors"]["fit"] = {"point": centroid.tolist()}
+            raw["loads"] = [{**force, "sensor": "fit"},
+                            {"kind": "body_torque", "body": "panel", "sensor": "fit",
+                             "vector": np.cross(lever, F).tolist(), "profile": pulse}]
+        raw["outputs"]["channels"] = ["sensor.panel.tip.disp", "sensor.hub.center.rot"]
+        return parse_scenario(raw)
+
+    a = scene()
+    fc = fe_components(a)["plate"]
+    tip = next(x.nodes for x in fc.sensors if x.name == "tip")
+    c = fc.nodes[tip].mean(axis=0)
+    b = scene(c)
+    fit = next(x.nodes for x in fe_components(b)["plate"].sensors if x.name == "fit")
+    assert sorted(tip) == sorted(fit) and abs(c[0] - 2.0) > 0.05        # the same patch, off the point
+    ra, rb = (er.run_reference(x, step=1e-3, cache_dir=False).result for x in (a, b))
+    col = ra.columns.index("sensor.panel.tip.disp.z")
+    scale = np.abs(rb.data[:, col]).max()
+    assert scale > 1e-4
+    assert np.abs(ra.data - rb.data).max() <= 1e-9 * scale        # measured 0
+    fa, fb = simulate(a, cache_dir=False), simulate(b, cache_dir=False)
+    assert np.abs(fa.data - fb.data).max() <= 1e-9 * scale
+
+
 # ---------------------------------------------------------------------------------------------
 # 2. momentum
 # ---------------------------------------------------------------------------------------------

@@ -35,7 +35,9 @@ scene's scale of a quantity (``angle``: hinge angles, sensor rotations, attitude
 ``rate``: rad/s; ``length``: displacements and positions, m) is the largest total excursion of
 the truth over the columns of that quantity; for ``length``, at least the size of the scene's
 largest component (``scene_size``: a structure of 3 m has a length scale of 3 m even when its
-outputs are elastic displacements of microns). ``NOISE_FLOOR_REL = 1e-6``: about a hundred
+outputs are elastic displacements of microns); for ``angle``, at least the largest elastic
+displacement over that size, and for ``rate`` that angle over the duration (a scene that only
+translates has no rotation to scale its rotations' rounding by). ``NOISE_FLOOR_REL = 1e-6``: about a hundred
 times the reference's Newton tolerance (relative 1e-8 of the state) and the level of the
 reference's known modelling lag (its ZOH torques lag by O(h): 3e-7 rad on closed-loop-slew),
 far below the flexible responses that matter (1e-4..1e-2 of the scale in the library).
@@ -194,14 +196,26 @@ def scene_size(system) -> float:
     return max(float(c.size) for c in system.comps)
 
 
-def scene_scales(cols: list[str], B: np.ndarray, size: float = 0.0) -> dict[str, float]:
+def scene_scales(cols: list[str], B: np.ndarray, size: float = 0.0, duration: float = 0.0) -> dict[str, float]:
     """Per quantity, the largest total excursion of the truth over its comparable columns
-    (``length``: at least ``size``, m)."""
+    (``length``: at least ``size``, m). A quantity the scene hardly moves in is measured on the
+    motion it has in the others: ``angle`` at least the largest elastic displacement (``disp``
+    columns) over ``size`` (the rotation such a deflection makes over the structure), ``rate`` at
+    least that angle over ``duration``. Without it a scene that only translates had rotations of
+    rounding (3e-14 rad) as its angle scale, read them as signal, and headlined 0.69 on them."""
     out = {q: 0.0 for q in QUANTITIES}
     out["length"] = float(size)
+    disp = 0.0
     for j, c in enumerate(cols):
         if comparable(c):
-            out[quantity(c)] = max(out[quantity(c)], _scale(B[:, j]))
+            x = _scale(B[:, j])
+            out[quantity(c)] = max(out[quantity(c)], x)
+            if parse_channel(channel_of(c)).quantity == "disp":
+                disp = max(disp, x)
+    if size > 0:
+        out["angle"] = max(out["angle"], disp / float(size))
+    if duration > 0:
+        out["rate"] = max(out["rate"], out["angle"] / float(duration))
     return out
 
 
@@ -234,7 +248,7 @@ def compare_tables(fast_df, ref_df, early_window: float, envelope_window: float 
         R = np.zeros_like(B)
     Bf = B - R
     gs, gsf = _group_scales(cols, B), _group_scales(cols, Bf)
-    scene = scene_scales(cols, B, size)
+    scene = scene_scales(cols, B, size, float(t[-1] - t[0]) if len(t) > 1 else 0.0)
     e = t <= early_window + 1e-12
     gse = _group_scales(cols, Bf[e])
     rows = []

@@ -72,6 +72,33 @@ def test_noise_floor_marks_rounding_channels_and_keeps_them_out_of_the_headline(
     assert not {r["column"]: r for r in compare_tables(run, truth, 1.0, rigid_df=rigid)}["sensor.c.s.disp.y"]["signal"]
 
 
+def test_a_scene_that_only_translates_has_no_rotation_signal():
+    """A force through the hub: the tip deflects 1 mm, the hub's rotation is rounding (3e-14 rad)
+    and nothing else rotates. The angle scale is at least the rotation the deflection makes over
+    the structure (1e-3 m / 1.5 m), so the rounding is no signal; it was the scene's whole angle
+    scale, read as signal, and headlined at 0.69."""
+    rigid = frame(**{"sensor.w.tip.disp.z": 0 * T, "sensor.hub.c.rot.x": 0 * T, "sensor.hub.c.rot.y": 0 * T,
+                     "sensor.hub.c.rot.z": 0 * T, "body.hub.rate.x": 0 * T})
+    truth = rigid.copy()
+    truth["sensor.w.tip.disp.z"] = flex(T, 1e-3)
+    truth["sensor.hub.c.rot.y"] = flex(T, 3e-14)
+    truth["body.hub.rate.x"] = flex(T, 5e-14)
+    run = truth.copy()
+    run["sensor.w.tip.disp.z"] = 0.99 * flex(T, 1e-3)
+    run["sensor.hub.c.rot.y"] = -flex(T, 3e-14)
+    run["body.hub.rate.x"] = 0 * T
+    by = {r["column"]: r for r in compare_tables(run, truth, 1.0, rigid_df=rigid, size=1.5)}
+    assert not by["sensor.hub.c.rot.y"]["signal"] and not by["sensor.hub.c.rot.y"]["flex_signal"]
+    assert not by["body.hub.rate.x"]["signal"]
+    assert by["sensor.w.tip.disp.z"]["flex_signal"]
+    value, col, _ = headline(list(by.values()))
+    assert col == "sensor.w.tip.disp.z" and value == pytest.approx(by["sensor.w.tip.disp.z"]["flex_nrms"])
+    # a real rotation of the same scene, 1e-4 rad, stays signal
+    truth["sensor.hub.c.rot.y"] = flex(T, 1e-4)
+    by = {r["column"]: r for r in compare_tables(run, truth, 1.0, rigid_df=rigid, size=1.5)}
+    assert by["sensor.hub.c.rot.y"]["signal"]
+
+
 def test_body_channels_and_rigid_columns_have_no_flexible_part_to_compare():
     rigid = frame(**{"body.b.rate.x": 0 * T + 0.1, "body.b.rate.y": 0 * T, "body.b.rate.z": 0 * T,
                      "hinge.h.rigid1": slew(T)})

@@ -37,16 +37,13 @@ from sadacs.scenario import Scenario, load_scenario
 from sadacs.simulate import SimulationResult, Simulator
 
 from .health import check_run
+from .convergence import RunFailed
 from .metrics import (FLEX_METRICS, METRICS, NOISE_FLOOR_REL, UNITS, compare_tables, flexible_part_defined, headline,
                       measured, no_signal, quantity, scene_size)
 
 
-class ComparisonFailed(RuntimeError):
+class ComparisonFailed(RunFailed):
     """A run of the comparison diverged, stopped early or left its physics (``causes``)."""
-
-    def __init__(self, causes: list[str]):
-        super().__init__("; ".join(causes))
-        self.causes = causes
 
 
 @dataclass
@@ -172,7 +169,10 @@ def early_window(sc: Scenario) -> float:
     return float(min(min(ends) if ends else 0.2 * T, 0.2 * T))
 
 
-def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None):
+def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None, diagnosis=None):
+    """run_at(h): the reference at step h; a run that fails raises :class:`ComparisonFailed` with
+    the causes (and ``diagnosis``, sadacs' own finding that the scene's sampled loop is unstable,
+    once)."""
     from reference.exudyn_run import run_reference
 
     def run_at(h):
@@ -185,6 +185,8 @@ def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None)
                 # what the motion did before it stopped: a divergence, or a numerical failure
                 failures.extend(check_run(partial.to_frame(), sc, system, rigid_df,
                                           f"reference at step {h:.4g} s (before it stopped)", partial=True))
+            if diagnosis and f"sadacs: {diagnosis}" not in failures:
+                failures.append(f"sadacs: {diagnosis}")
             raise ComparisonFailed(failures) from None
         return r
     return run_at
@@ -227,7 +229,11 @@ def _matched_step(sc, refi, run_at, E: float, progress) -> tuple[float, float]:
     s, e = err(refi.production_step)
     if e <= E:
         while s * 2 <= sc.solver.step * (1 + 1e-9):
-            s2, e2 = err(s * 2)
+            try:
+                s2, e2 = err(s * 2)
+            except RunFailed as x:           # a coarser step the reference fails at matches nothing
+                progress(f"reference at step {2 * s:.4g} s failed ({x.causes[-1]}): the matched step is {s:.4g} s")
+                break
             if e2 > E or s2 <= s:
                 break
             s, e = s2, e2
@@ -280,8 +286,16 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
     if failures:
         raise ComparisonFailed(failures)
 
+    # the sampled loop with every mode (sadacs.stability): where it is unstable the reference is
+    # expected to diverge, and its failure is reported with that diagnosis rather than retried
+    # at finer steps (an outside user's FAILED report gave generic advice where this check had
+    # the cause)
+    from sadacs.stability import check_sampled_loop
+    loop = check_sampled_loop(sc, system=system, cache_dir=cache_dir)
+    unstable = loop is not None and (loop.hidden or not loop.retained.stable)
     spin = any(c.command.kind == "spin_up" for c in sc.controllers)
-    raw_run = _reference_runner(sc, cache_dir, failures, system, rigid_df)
+    raw_run = _reference_runner(sc, cache_dir, failures, system, rigid_df,
+                                diagnosis=loop.message() if unstable else None)
     run_at = raw_run
     notes = []
     if spin:
@@ -297,10 +311,10 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
             r = raw_run(h)
             causes = check_run(r.result.to_frame(), sc, system, rigid_df, f"reference at step {r.step:.4g} s")
             if causes:
-                raise ComparisonFailed(failures + causes)
+                raise ComparisonFailed(failures + causes + ([f"sadacs: {loop.message()}"] if unstable else []))
             return r
 
-        refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size)
+        refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size, retries=0 if unstable else None)
         run_at = checked                     # the matched-accuracy runs are checked alive too
         ref_df = refi.truth
         truth_rows = []
@@ -339,9 +353,10 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
     return summary
 
 
-def _refinement(sc, run_at, rigid_df, ew, fast_error, progress, size):
-    from .convergence import refine
-    return refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size)
+def _refinement(sc, run_at, rigid_df, ew, fast_error, progress, size, retries=None):
+    from .convergence import START_RETRIES, refine
+    return refine(sc, run_at, rigid_df, ew, fast_error, progress=progress, size=size,
+                  start_retries=START_RETRIES if retries is None else retries)
 
 
 def _spin_up_truth(sc, ew, rigid_df, run_at, system, notes, progress, size, cache_dir=None):

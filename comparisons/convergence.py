@@ -96,24 +96,57 @@ def estimate(coarse, mid, fine, rigid_df, early_window: float, size: float = 0.0
     return out, r2
 
 
+class RunFailed(RuntimeError):
+    """A reference run diverged, stopped early or left its physics (``causes``)."""
+
+    def __init__(self, causes: list[str]):
+        super().__init__("; ".join(causes))
+        self.causes = causes
+
+
+#: how many times a failing start of the refinement is halved before the failure stands
+START_RETRIES = 3
+
+
 def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=None,
-           target_ratio: float = TARGET_RATIO, progress=lambda m: None, size: float = 0.0) -> Refinement:
+           target_ratio: float = TARGET_RATIO, progress=lambda m: None, size: float = 0.0,
+           start_retries: int = START_RETRIES) -> Refinement:
     """Step refinement of the reference until its error bar is ``target_ratio`` of the fast
     solver's error.
 
     run_at(h) -> ReferenceRun (cached by the caller's runner); fast_error(truth_df) -> the fast
     solver's headline error against a truth (None: refine only to three steps); start : the
-    coarsest step (default ``reference.step``, or ``solver.step / 4`` for "auto")."""
+    coarsest step (default ``reference.step``, or ``solver.step / 4`` for "auto"). A start at
+    which ``run_at`` raises :class:`RunFailed` is halved, at most ``start_retries`` times and only
+    while the refinement's three steps stay within ``reference.min_step``; the log lists the
+    failed steps."""
     h0 = start if start is not None else (sc.reference.step if sc.reference.step != "auto"
                                           else sc.solver.step / 4)
-    steps = [float(h0), h0 / 2, h0 / 4]
+    hmin = sc.reference.min_step
     runs, log = [], []
-    for h in steps:
+    # a start too coarse for the reference (it diverges there: a stiff sampled loop at the
+    # generalised-alpha step, while finer steps run and agree) is halved, down to min_step; a
+    # failure once the refinement has started is the comparison's failure
+    while True:
+        try:
+            progress(f"reference at step {h0:.4g} s (error bar by refinement)")
+            runs.append(run_at(h0))
+            break
+        except RunFailed as e:
+            if start_retries <= 0 or h0 / 8 < hmin * (1 - 1e-9):   # (its three steps within min_step)
+                raise
+            start_retries -= 1
+            progress(f"reference at step {h0:.4g} s failed ({e.causes[-1]}): starting at {h0 / 2:.4g} s")
+            log.append({"step": float(h0), "failed": e.causes[-1]})
+            h0 = h0 / 2
+    log.append({"step": runs[-1].step, "wall_s": runs[-1].wall_s,
+                "cached": bool(runs[-1].counters.get("cached", False))})
+    steps = [float(h0), h0 / 2, h0 / 4]
+    for h in steps[1:]:
         progress(f"reference at step {h:.4g} s (error bar by refinement)")
         runs.append(run_at(h))
         log.append({"step": runs[-1].step, "wall_s": runs[-1].wall_s,
                     "cached": bool(runs[-1].counters.get("cached", False))})
-    hmin = sc.reference.min_step
     while True:
         truth = runs[-1].result.to_frame()
         dfs = [r.result.to_frame() for r in runs[-3:]]
@@ -151,7 +184,7 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
                      ref_error_column=worst["column"] if worst is not None else "", target=target,
                      converged=bool(converged), log=log, rigid_df=rigid_df, early_window=early_window,
                      size=size, metric=metric)
-    for r, e in zip(runs, log):
+    for r, e in zip(runs, [e for e in log if "failed" not in e]):
         ref.errors[r.step] = ref.error_of(r.result.to_frame()) if r is not runs[-1] else ref.ref_error
         e["error"] = ref.errors[r.step]
     # production: the coarsest step within the target (not converged: the truth itself)

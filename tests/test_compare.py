@@ -106,6 +106,8 @@ def test_compare_fails_loudly_on_a_diverged_reference(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert report.startswith("# FAILED")
     assert "reference at step 0.0025 s failed" in report and "not a small flexible rotation" in report
+    # with sadacs' own diagnosis (every mode in the sampled loop), and not retried at finer steps
+    assert "sadacs: truncation hides an instability" in report and "0.00125 s" not in report
     assert not (out / "speedup.csv").exists()
     s = json.loads((out / "summary.json").read_text())
     assert s["failed"] and s["speed"] == []

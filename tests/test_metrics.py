@@ -270,3 +270,35 @@ def test_a_spinning_sensors_flexible_rotation_is_its_relative_rotation():
     rigid = table(0.0)
     assert check_run(table(0.01, lag=0.02), _Sc, None, rigid) == []       # wraps 2 samples later
     assert "not a small flexible rotation" in check_run(table(0.5), _Sc, None, rigid)[0]
+
+
+def test_a_reference_that_fails_at_its_coarse_start_is_refined_from_finer_steps():
+    """The reference diverges at steps above 3e-3 (a stiff loop at the generalised-alpha step)
+    and converges second order below: the refinement starts at the first step it survives, lists
+    the failed ones, and its error bar is that of the runs it has; with no retries, or where the
+    refinement would have to go below reference.min_step, the failure stands."""
+    from types import SimpleNamespace
+
+    from comparisons.convergence import RunFailed, refine
+
+    rigid = frame(**{"hinge.h.angle1": slew(T)})
+    g = np.cos(3.0 * T)
+
+    def run_at(h):
+        if h > 3e-3:
+            raise RunFailed([f"reference at step {h:.4g} s failed: Newton did not converge"])
+        y = slew(T) + 1e-2 * np.sin(T) + 2e-3 * h ** 2 * g
+        return SimpleNamespace(step=h, wall_s=0.0, counters={},
+                               result=SimpleNamespace(to_frame=lambda y=y: frame(**{"hinge.h.angle1": y})))
+
+    sc = SimpleNamespace(reference=SimpleNamespace(step=1e-2, min_step=1e-6), solver=SimpleNamespace(step=1e-2))
+    ref = refine(sc, run_at, rigid, 1.0, fast_error=lambda truth: 1e-2)
+    assert ref.steps[:3] == [2.5e-3, 1.25e-3, 6.25e-4]
+    failed = [e for e in ref.log if "failed" in e]
+    assert [e["step"] for e in failed] == [1e-2, 5e-3] and "Newton" in failed[0]["failed"]
+    assert ref.converged and set(ref.errors) == set(ref.steps)
+    with pytest.raises(RunFailed):
+        refine(sc, run_at, rigid, 1.0, fast_error=lambda truth: 1e-2, start_retries=0)
+    tight = SimpleNamespace(reference=SimpleNamespace(step=1e-2, min_step=1e-3), solver=sc.solver)
+    with pytest.raises(RunFailed):                 # 2.5e-3 / 4 would be below min_step
+        refine(tight, run_at, rigid, 1.0, fast_error=lambda truth: 1e-2)

@@ -38,6 +38,13 @@ def cmd_reference(args) -> int:
             return 3
         raise
     write_table(ref.result.to_frame(), out)
+    # the physics check compare applies (comparisons.health, without the rigid baseline): a run
+    # that went outside the linear elastic model is written, but said (an outside user's diverged
+    # gimbal, its plate tip moved 0.56 m on 1.2 m, was reported as a plain success)
+    from sadacs.system import build_system
+    from comparisons.health import check_run
+    for cause in check_run(ref.result.to_frame(), sc, build_system(sc, cache_arg(args)), None, "reference"):
+        print(f"warning: {sc.name}: {cause}", file=sys.stderr)
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
            if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")
     auto = ref.counters.get("auto")

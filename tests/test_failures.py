@@ -182,6 +182,20 @@ def test_a_failed_reference_keeps_its_partial_table(tmp_path, capsys, monkeypatc
     assert list(part.columns) == ["t", "hinge.shoulder.angle2"] and part["t"].iloc[-1] == pytest.approx(0.3)
 
 
+def test_a_reference_outside_the_linear_elastic_model_is_said(tmp_path, capsys):
+    """``sadacs reference`` applies compare's physics check to what it writes: hub-plate pushed by
+    1200 N m (60 x its load) bends its 2 m plate 0.7 m, which Exudyn integrates to the end; the
+    table is written and a warning names the sensor, the size and the time (it was a plain
+    success), while the scene's own load gives none."""
+    out = tmp_path / "ref.csv"
+    assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(out), "--cache-dir", "none",
+                 "--set", "loads.0.profile.peak=1200"]) == 0
+    err = capsys.readouterr().err
+    assert out.exists() and "warning:" in err and "sensor.panel.tip.disp" in err and "linear elastic" in err
+    assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "ok.csv")]) == 0
+    assert "warning:" not in capsys.readouterr().err
+
+
 def test_reference_auto_says_its_steps_and_whether_it_converged(tmp_path, capsys, monkeypatch):
     """``sadacs reference`` with ``step = "auto"`` lists the refinement (each step and the
     outputs' change) and says whether it converged; it printed only the final step."""

@@ -430,6 +430,10 @@ NO_SPIN_UP_SPEEDUP = ("No speedup is reported (no speedup.csv / speedup.md): the
                       "would measure nothing.")
 
 
+#: an observed refinement order below this (first order: the sampled loops' lag) is said in the report
+SLOW_ORDER = 0.8
+
+
 def write_failed(sc, out_dir: Path, causes: list[str]) -> dict:
     """A report headed FAILED with the causes; no speedup."""
     lines = [f"# FAILED: {sc.name}", "", "The comparison did not produce a measurement: a run it needs "
@@ -497,6 +501,17 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
              f"({getattr(refi, 'truth_name', 'the Exudyn reference at its finest step')}, "
              f"{refi.steps[-1]:.4g} s) with an estimated error of **{refi.ref_error:.3g}** "
              f"(`{refi.ref_error_column}`); the truth is {conv}.", ""]
+    col = getattr(refi, "ref_error_column", "")
+    p_obs = getattr(refi, "order", {}).get(col, float("nan")) if col else float("nan")
+    if E_col and np.isfinite(p_obs) and p_obs < SLOW_ORDER:
+        from .convergence import ORDER, P_MIN
+        factor = 1.0 / (2.0 ** float(np.clip(p_obs, P_MIN, ORDER)) - 1.0)
+        notes.append(
+            f"The truth's error bar on `{col}` comes from a refinement slower than first order: its last "
+            f"three steps converge at an observed order {p_obs:.2g}, so the bar ({factor:.2g} x the last "
+            f"difference) is an extrapolation and may understate the error where the convergence is erratic "
+            f"(an outside user's sampled-PD chain: differences 1.2, 1.1, 0.96, 0.68 over its flexible "
+            f"excursion); a finer `reference.step` or `reference.min_step` tells.")
     if sc.solver.modal_damping > 0:
         notes.append(
             f"Damping: {sc.solver.modal_damping:g} with `solver.damping_model = \"{sc.solver.damping_model}\"`"
@@ -550,7 +565,8 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
                "nothing_measured": not E_col,
                "reference": {"truth_step": refi.steps[-1], "error": refi.ref_error,
                              "error_column": refi.ref_error_column, "converged": refi.converged,
-                             "target": refi.target, "production_step": refi.production_step},
+                             "target": refi.target, "production_step": refi.production_step,
+                             "order": float(getattr(refi, "order", {}).get(refi.ref_error_column, float("nan")))},
                "no_signal": silent, "speed": speed, "counters": c, "notes": list(notes)}
     if extremes is not None:
         summary["min_tip_deflection"] = extremes

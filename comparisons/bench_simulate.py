@@ -38,11 +38,11 @@ def _update_ms(sim, result, n_max=40) -> tuple[float, float]:
     ``map_state``, i.e. all a run spends on an update outside the sample loop)."""
     s = sim.system
     base = s.initial_angles()
-    configs = []
-    for u in result.updates[:n_max + 1]:
+    configs = [base.copy()]               # the run's first model: at the initial angles
+    for u in result.updates[:n_max]:
         angles = base.copy()
         for i, (h, a) in enumerate(s.free_axes):
-            angles[h, a] = u["free_angles"][i]
+            angles[h, a] = u.get("model_angles", u["free_angles"])[i]     # where the run merged
         configs.append(angles)
     model, whole = [], []
     with _one_blas_thread():

@@ -43,7 +43,11 @@ def cmd_reference(args) -> int:
     # gimbal, its plate tip moved 0.56 m on 1.2 m, was reported as a plain success)
     from sadacs.system import build_system
     from comparisons.health import check_run
-    for cause in check_run(ref.result.to_frame(), sc, build_system(sc, cache_arg(args)), None, "reference"):
+    try:
+        causes = check_run(ref.result.to_frame(), sc, build_system(sc, cache_arg(args)), None, "reference")
+    except Exception as e:  # noqa: BLE001 - the table is written: a check that cannot run says so
+        causes = [f"the physics check could not run ({type(e).__name__}: {e})"]
+    for cause in causes:
         print(f"warning: {sc.name}: {cause}", file=sys.stderr)
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
            if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")

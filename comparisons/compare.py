@@ -171,23 +171,25 @@ def early_window(sc: Scenario) -> float:
 
 def _reference_runner(sc, cache_dir, failures: list, system=None, rigid_df=None, diagnosis=None):
     """run_at(h): the reference at step h; a run that fails raises :class:`ComparisonFailed` with
-    the causes (and ``diagnosis``, sadacs' own finding that the scene's sampled loop is unstable,
-    once)."""
-    from reference.exudyn_run import run_reference
+    ``failures`` (the comparison's so far) and its own causes, ``diagnosis`` first (sadacs' own
+    finding that the scene's sampled loop is unstable) and the failure itself last; only a
+    failure of the integration (:class:`reference.exudyn_run.ReferenceFailed`) is one a smaller
+    step may cure. ``failures`` itself is left alone: a failed start the refinement recovers from
+    is not a cause of a later failure."""
+    from reference.exudyn_run import ReferenceFailed, run_reference
 
     def run_at(h):
         try:
             r = run_reference(sc, step=h, cache_dir=cache_dir, progress=False)
         except RuntimeError as e:
-            failures.append(f"reference at step {h:.4g} s failed: {e}")
+            causes = [f"sadacs: {diagnosis}"] if diagnosis else []
+            causes.append(f"reference at step {h:.4g} s failed: {e}")
             partial = getattr(e, "partial", None)
             if partial is not None and len(partial.t):
                 # what the motion did before it stopped: a divergence, or a numerical failure
-                failures.extend(check_run(partial.to_frame(), sc, system, rigid_df,
-                                          f"reference at step {h:.4g} s (before it stopped)", partial=True))
-            if diagnosis and f"sadacs: {diagnosis}" not in failures:
-                failures.append(f"sadacs: {diagnosis}")
-            raise ComparisonFailed(failures) from None
+                causes.extend(check_run(partial.to_frame(), sc, system, rigid_df,
+                                        f"reference at step {h:.4g} s (before it stopped)", partial=True))
+            raise ComparisonFailed(failures + causes, step_dependent=isinstance(e, ReferenceFailed)) from None
         return r
     return run_at
 
@@ -226,9 +228,12 @@ def _matched_step(sc, refi, run_at, E: float, progress) -> tuple[float, float]:
         errors[r.step] = refi.error_of(r.result.to_frame())
         return r.step, errors[r.step]
 
+    failed = [f["step"] for f in getattr(refi, "log", []) if "failed" in f]
     s, e = err(refi.production_step)
     if e <= E:
         while s * 2 <= sc.solver.step * (1 + 1e-9):
+            if any(abs(2 * s - f) <= 1e-9 * f for f in failed):     # (the refinement's start failed there)
+                break
             try:
                 s2, e2 = err(s * 2)
             except RunFailed as x:           # a coarser step the reference fails at matches nothing
@@ -311,7 +316,7 @@ def _compare(sc, out_dir, ew, repeats, matched, cache_dir, progress, failures) -
             r = raw_run(h)
             causes = check_run(r.result.to_frame(), sc, system, rigid_df, f"reference at step {r.step:.4g} s")
             if causes:
-                raise ComparisonFailed(failures + causes + ([f"sadacs: {loop.message()}"] if unstable else []))
+                raise ComparisonFailed(failures + ([f"sadacs: {loop.message()}"] if unstable else []) + causes)
             return r
 
         refi = _refinement(sc, checked, rigid_df, ew, fast_error, progress, size, retries=0 if unstable else None)

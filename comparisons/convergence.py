@@ -97,11 +97,14 @@ def estimate(coarse, mid, fine, rigid_df, early_window: float, size: float = 0.0
 
 
 class RunFailed(RuntimeError):
-    """A reference run diverged, stopped early or left its physics (``causes``)."""
+    """A reference run diverged, stopped early or left its physics (``causes``).
+    ``step_dependent``: whether a smaller step may cure it (a divergence, a Newton failure, a run
+    that left its physics; not a model that cannot be built)."""
 
-    def __init__(self, causes: list[str]):
+    def __init__(self, causes: list[str], step_dependent: bool = True):
         super().__init__("; ".join(causes))
         self.causes = causes
+        self.step_dependent = step_dependent
 
 
 #: how many times a failing start of the refinement is halved before the failure stands
@@ -127,14 +130,19 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
     # a start too coarse for the reference (it diverges there: a stiff sampled loop at the
     # generalised-alpha step, while finer steps run and agree) is halved, down to min_step; a
     # failure once the refinement has started is the comparison's failure
+    earlier: list[str] = []
     while True:
         try:
             progress(f"reference at step {h0:.4g} s (error bar by refinement)")
             runs.append(run_at(h0))
             break
         except RunFailed as e:
-            if start_retries <= 0 or h0 / 8 < hmin * (1 - 1e-9):   # (its three steps within min_step)
-                raise
+            if (not e.step_dependent or start_retries <= 0
+                    or h0 / 8 < hmin * (1 - 1e-9)):                  # (its three steps within min_step)
+                if not earlier:
+                    raise
+                raise type(e)(earlier + e.causes) from None          # every start that failed
+            earlier += e.causes
             start_retries -= 1
             progress(f"reference at step {h0:.4g} s failed ({e.causes[-1]}): starting at {h0 / 2:.4g} s")
             log.append({"step": float(h0), "failed": e.causes[-1]})

@@ -300,5 +300,16 @@ def test_a_reference_that_fails_at_its_coarse_start_is_refined_from_finer_steps(
     with pytest.raises(RunFailed):
         refine(sc, run_at, rigid, 1.0, fast_error=lambda truth: 1e-2, start_retries=0)
     tight = SimpleNamespace(reference=SimpleNamespace(step=1e-2, min_step=1e-3), solver=sc.solver)
-    with pytest.raises(RunFailed):                 # 2.5e-3 / 4 would be below min_step
+    with pytest.raises(RunFailed) as e:            # 2.5e-3 / 4 would be below min_step
         refine(tight, run_at, rigid, 1.0, fast_error=lambda truth: 1e-2)
+    assert len(e.value.causes) == 2                # both failed starts are named
+    # a failure no smaller step can cure (a model that cannot be built) is not retried
+    calls = []
+
+    def broken(h):
+        calls.append(h)
+        raise RunFailed([f"reference at step {h:.4g} s failed: the merged model has a mechanism"],
+                        step_dependent=False)
+    with pytest.raises(RunFailed):
+        refine(sc, broken, rigid, 1.0, fast_error=lambda truth: 1e-2)
+    assert calls == [1e-2]

@@ -44,8 +44,8 @@ import numba as nb
 import numpy as np
 
 from .jitcache import stamp_dependencies as _stamp_dependencies
-from .rigid.kernels import _kin
-from .rigid.model import _C, _F_P0, _F_R0, _P, _R, _V
+from .rigid.kernels import _kin, body_pose_in_root
+from .rigid.model import _C, _V
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -68,17 +68,7 @@ def _fields_into(I, F, W, nl, rows, avp, R, p, wb, u, c0):
     for j in range(rows.shape[0]):
         b = rows[j]
         L = I[nl + b, 0]
-        # body pose in the root frame: R = R_L R0, p = p_L + R_L p0
-        for r in range(3):
-            acc = W[L, _P + r]
-            for k in range(3):
-                acc += W[L, _R + 3 * r + k] * F[nl + b, _F_P0 + k]
-            p[r] = acc
-            for c in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += W[L, _R + 3 * r + k] * F[nl + b, _F_R0 + 3 * k + c]
-                R[r, c] = s
+        body_pose_in_root(I, F, W, nl, b, R, p)        # R = R_L R0, p = p_L + R_L p0
         wx, wy, wz = W[L, _V], W[L, _V + 1], W[L, _V + 2]
         al0, al1, al2 = avp[L, 0], avp[L, 1], avp[L, 2]
         # velocity of the body origin, then its velocity-product acceleration

@@ -503,6 +503,23 @@ def _energy_momentum_from_kin(F, th, W, nl, out):
     out[1] = pe
 
 
+@nb.njit(inline="always", **_JIT)
+def body_pose_in_root(I, F, W, nl, b, R, p):
+    """Body ``b``'s pose in the root frame from its link's kinematics in W (:func:`_kin`):
+    ``p = p_L + R_L p0``, ``R = R_L R0`` (its fixed placement on link L), into R (3, 3), p (3)."""
+    L = I[nl + b, 0]
+    for r in range(3):
+        acc = W[L, _P + r]
+        for k in range(3):
+            acc += W[L, _R + 3 * r + k] * F[nl + b, _F_P0 + k]
+        p[r] = acc
+        for c in range(3):
+            s = 0.0
+            for k in range(3):
+                s += W[L, _R + 3 * r + k] * F[nl + b, _F_R0 + 3 * k + c]
+            R[r, c] = s
+
+
 @nb.njit(**_JIT)
 def _fk_core(I, F, q, v, with_vel, W, Rout, pout, twist):
     nl = q.shape[0] - 6
@@ -539,17 +556,7 @@ def _fk_from_kin(I, F, q, with_vel, W, nl, Rout, pout, twist):
         L = I[nl + b, 0]
         R = Rout[b]
         p = pout[b]
-        # in the root frame: p = p_L + R_L pb, R = R_L Rb
-        for r in range(3):
-            acc = W[L, _P + r]
-            for k in range(3):
-                acc += W[L, _R + 3 * r + k] * F[nl + b, _F_P0 + k]
-            p[r] = acc
-            for c in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += W[L, _R + 3 * r + k] * F[nl + b, _F_R0 + 3 * k + c]
-                R[r, c] = s
+        body_pose_in_root(I, F, W, nl, b, R, p)        # p = p_L + R_L pb, R = R_L Rb
         if with_vel:
             wx = W[L, _V]
             wy = W[L, _V + 1]

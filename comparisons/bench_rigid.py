@@ -108,7 +108,7 @@ def parallel_probe(n_threads, n=100_000_000):
 def _scalar_loop(I, F, Q, V, T, FX, W, OUT):
     """The single-state kernel of forward_dynamics over many states, without Python in between."""
     for s in range(Q.shape[0]):
-        rigid._fd_entry(I, F, Q[s], V[s], T[s], FX, False, W, OUT[s])
+        rigid.forward_dynamics_kernel(I, F, Q[s], V[s], T[s], FX, False, W, OUT[s])
 
 
 def _per_call(fn, number):

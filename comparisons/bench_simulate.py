@@ -25,7 +25,7 @@ import numpy as np
 
 from sadacs.scenario import load_scenario
 from sadacs.flexible import map_state
-from sadacs.simulate import Simulator, _one_blas_thread
+from sadacs.simulate import Simulator, one_blas_thread
 
 LIB = Path(__file__).resolve().parent / "scenarios"
 
@@ -45,7 +45,7 @@ def _update_ms(sim, result, n_max=40) -> tuple[float, float]:
             angles[h, a] = u.get("model_angles", u["free_angles"])[i]     # where the run merged
         configs.append(angles)
     model, whole = [], []
-    with _one_blas_thread():
+    with one_blas_thread():
         for prev, angles in zip(configs[:-1], configs[1:]):
             sim.mode_cache.clear()
             old = sim.flexible_at(prev)

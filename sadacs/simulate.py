@@ -201,7 +201,7 @@ class Simulator(Scene):
         r = min(int(keep), len(base.modes.omega))
 
         def build():
-            with _one_blas_thread():
+            with one_blas_thread():
                 return build_flexible(base.merged, base.modes, self._input_map(base.merged),
                                       self._output_map(base.merged), self.opts.modal_damping, self.residual,
                                       retained=r, axis_damping=self.c_axis, structural=self.structural_damping)
@@ -227,7 +227,7 @@ class Simulator(Scene):
                 self.counters["mode_cache_hits"] += 1
                 self.mode_cache[key] = hit
                 return hit
-        with _one_blas_thread():
+        with one_blas_thread():
             merged = merge(self.system, angles, springs=True)
             self.counters["merges"] += 1
             cut = self.opts.cutoff_hz
@@ -264,7 +264,7 @@ class Simulator(Scene):
         # numba's compilations in the run (the first in a fresh installation; none once its disk
         # cache holds the kernels) are timed apart: loop_s is the simulation's time
         timer = event.TimingListener()
-        with _one_blas_thread(), event.install_listener("numba:compile", timer):
+        with one_blas_thread(), event.install_listener("numba:compile", timer):
             start = self._start_numba()
             res = self._run(progress, loop)
         comp = timer.duration if timer.done else 0.0
@@ -947,7 +947,7 @@ def undeformable_bodies(system) -> list[str]:
 
 
 @contextlib.contextmanager
-def _one_blas_thread():
+def one_blas_thread():
     """BLAS on one thread inside (re-entrant: an inner use costs nothing). The merged models are
     small dense problems, for which one thread is faster than several (a 54-dimensional eigh:
     0.7 ms on one thread, 1.3-2.3 ms on two here), and a sweep's worker processes would

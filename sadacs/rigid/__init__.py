@@ -86,7 +86,8 @@ from __future__ import annotations
 
 from .api import (Kinematics, check_regular, energy, energy_momentum, forward_dynamics, forward_kinematics,
                   integrate, mass_matrix, momentum, nonlinear_effects, passive_torques, rnea, step_rk4)
-from .kernels import _energy_momentum_core, _fd_entry, _fk_core, _step_core  # noqa: F401  (the compiled loop)
+from .kernels import _energy_momentum_core, _fk_core, _step_core  # noqa: F401  (the compiled loop)
+from .kernels import forward_dynamics_kernel
 from .model import GimbalJoint, PackedTree, RigidBody, RigidTree, compile_tree, make_gimbal, nq_nv
 from .so3 import _dexpinv_into, _exp_so3_into, _quat_to_R  # noqa: F401  (private: tests, loop)
 
@@ -94,7 +95,7 @@ __all__ = [
     "RigidBody", "GimbalJoint", "RigidTree", "PackedTree", "Kinematics", "compile_tree",
     "forward_kinematics", "mass_matrix", "nonlinear_effects", "rnea", "passive_torques",
     "forward_dynamics", "forward_dynamics_batch", "energy", "momentum", "energy_momentum", "step_rk4", "integrate",
-    "check_regular", "make_gimbal", "nq_nv",
+    "check_regular", "make_gimbal", "nq_nv", "forward_dynamics_kernel",
 ]
 
 

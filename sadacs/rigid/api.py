@@ -6,7 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import gimbal, rotations
-from .kernels import (_crba_core, _energy_momentum_core, _fd_entry, _fk_core, _integrate_free, _rnea_core,
+from .kernels import (_crba_core, _energy_momentum_core, forward_dynamics_kernel, _fk_core, _integrate_free, _rnea_core,
                       _step_core, _step_entry)
 from .model import _F_D, _F_K, PackedTree, compile_tree
 
@@ -114,9 +114,9 @@ def forward_dynamics(tree, q, v, tau, f_ext=None) -> np.ndarray:
         tau = _f64(tau)
     out = np.empty(pt.nv)
     if f_ext is None:
-        _fd_entry(pt.I, pt.F, q, v, tau, pt.zero_fext, False, pt.work, out)
+        forward_dynamics_kernel(pt.I, pt.F, q, v, tau, pt.zero_fext, False, pt.work, out)
     else:
-        _fd_entry(pt.I, pt.F, q, v, tau, _fext_arg(pt, f_ext)[0], True, pt.work, out)
+        forward_dynamics_kernel(pt.I, pt.F, q, v, tau, _fext_arg(pt, f_ext)[0], True, pt.work, out)
     return out
 
 

@@ -377,7 +377,12 @@ def _aba_core(I, F, th, v, tau, fext, has_fext, W, out, kin_ready):
 
 
 @nb.njit(**_JIT)
-def _fd_entry(I, F, q, v, tau, fext, has_fext, W, out):
+def forward_dynamics_kernel(I, F, q, v, tau, fext, has_fext, W, out):
+    """The compiled forward dynamics of one state (the ABA behind
+    :func:`sadacs.rigid.forward_dynamics`, without its Python checks of the tree): the packed tree
+    (I, F), q (7 + nf), v and tau (6 + nf), body wrenches ``fext`` (used if ``has_fext``), scratch W;
+    the accelerations into ``out``. For callers that loop over many states in numba (a benchmark's
+    batch without Python in between)."""
     nl = I.shape[0] - fext.shape[0]
     if q.ndim != 1 or v.ndim != 1 or tau.ndim != 1:
         raise ValueError("q, v, tau must be 1-D")

@@ -66,7 +66,7 @@ SCHEMES = {"centred, deviation": {"update_ahead": 1.0, "update_carry": "deviatio
 def run_case(sc, truth, rigid_df, ew, size, scheme="centred, deviation", system=None) -> dict:
     """One fast run (``system``: the scene's built system, shared by the cases) against the truth."""
     t0 = time.perf_counter()
-    res = Simulator(sc, system=system, **SCHEMES[scheme]).run(progress=False)
+    res = Simulator(sc, system=system, update_diagnostics=True, **SCHEMES[scheme]).run(progress=False)
     wall = time.perf_counter() - t0
     fast = res.to_frame()
     rows = compare_tables(fast, truth, ew, rigid_df=rigid_df, size=size)

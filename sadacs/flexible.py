@@ -288,7 +288,157 @@ def _mass_factor(merged: Merged) -> np.ndarray:
     return by_identity(_MASS_FACTORS, (merged,), factor)
 
 
-def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation"):
+@nb.njit(**_JIT)
+def _csr(A):
+    """(indptr, indices, data) of a dense matrix's nonzero entries, row by row (compiled: numpy's
+    nonzero and gathers took 70 us of an update for the stacked body maps)."""
+    n, m = A.shape
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for j in range(m):
+            if A[i, j] != 0.0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    k = 0
+    for i in range(n):
+        for j in range(m):
+            if A[i, j] != 0.0:
+                indices[k] = j
+                data[k] = A[i, j]
+                k += 1
+    return indptr, indices, data
+
+
+_CSR: dict = {}
+
+
+def _sparse_of(key_obj, which: str, dense) -> tuple:
+    """The CSR form of ``dense()`` kept per object (a merged model's stacked body maps: 2 % of
+    their entries are nonzero on paper-tree-slew; the bodies' block-diagonal M and K)."""
+    return by_identity(_CSR, (key_obj,), lambda: _csr(dense()), which)
+
+
+@nb.njit(**_JIT)
+def _spmv(indptr, indices, data, x, out, sign):
+    """out += sign * A @ x, A in CSR."""
+    for i in range(len(indptr) - 1):
+        t = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            t += data[k] * x[indices[k]]
+        out[i] += sign * t
+
+
+@nb.njit(**_JIT)
+def _spmtv(indptr, indices, data, x, out):
+    """out = A^T @ x, A in CSR."""
+    out[:] = 0.0
+    for i in range(len(indptr) - 1):
+        xi = x[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            out[indices[k]] += data[k] * xi
+
+
+@nb.njit(**_JIT)
+def _mv(A, x, out, sign):
+    """out += sign * A @ x, A dense."""
+    for i in range(A.shape[0]):
+        t = 0.0
+        for j in range(A.shape[1]):
+            t += A[i, j] * x[j]
+        out[i] += sign * t
+
+
+@nb.njit(**_JIT)
+def _mtv(A, x, out):
+    """out = A^T @ x, A dense."""
+    out[:] = 0.0
+    for i in range(A.shape[0]):
+        xi = x[i]
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * xi
+
+
+@nb.njit(**_JIT)
+def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb_i, Mb_d,
+                  So, Sn, Xo, Xn, w2o, w2n, eq_old, eq_new, eta, v, u, quasi, about_eq,
+                  eta_n, v_n, dz_x, dz_v, norms, energies):
+    """The two projections of :func:`map_state` in one compiled call (its docstring states them):
+    the displacement ``eta_n`` in the stiffness inner product, the velocity ``v_n`` in the mass
+    one, their remainders ``dz_x``, ``dz_v`` in the bodies' coordinates, and ``norms`` = the
+    mass-weighted squares [before_x, remainder_x, before_v, remainder_v]; ``energies`` = the
+    modal energies before and after, of the whole motion and (``about_eq``) of the motion about
+    the equilibria ``eq_old``, ``eq_new`` (``w2o``, ``w2n``: the squared frequencies). The body maps
+    ``L`` (old, new) and the bodies' ``Kb``, ``Mb`` in CSR (indptr, indices, data): a few dozen
+    small products, whose calls from Python were most of an update's carry."""
+    nz = len(Lo_p) - 1
+    nx = So.shape[0]
+    x = np.zeros(nx)
+    y = np.zeros(nx)
+    before = np.zeros(nz)
+    z = np.zeros(nz)
+    w = np.zeros(nz)
+    # displacement: what is projected (the deviation from the old equilibrium, or the total)
+    _mv(So, eta, x, 1.0)
+    if quasi:
+        _mv(Xo, u, x, 1.0)
+    _spmv(Lo_p, Lo_i, Lo_d, x, before, 1.0)
+    if about_eq:
+        x[:] = 0.0
+        _mv(So, eta - eq_old, x, 1.0)
+        _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
+    else:
+        z[:] = before
+        if quasi:
+            x[:] = 0.0
+            _mv(Xn, u, x, 1.0)
+            _spmv(Ln_p, Ln_i, Ln_d, x, z, -1.0)
+    _spmv(Kb_p, Kb_i, Kb_d, z, w, 1.0)
+    _spmtv(Ln_p, Ln_i, Ln_d, w, y)
+    _mtv(Sn, y, eta_n)
+    for i in range(len(eta_n)):
+        eta_n[i] /= max(w2n[i], 1e-300)
+    x[:] = 0.0
+    _mv(Sn, eta_n, x, 1.0)
+    dz_x[:] = z
+    _spmv(Ln_p, Ln_i, Ln_d, x, dz_x, -1.0)
+    if about_eq:
+        eta_n += eq_new
+    w[:] = 0.0
+    _spmv(Mb_p, Mb_i, Mb_d, before, w, 1.0)
+    norms[0] = before @ w
+    w[:] = 0.0
+    _spmv(Mb_p, Mb_i, Mb_d, dz_x, w, 1.0)
+    norms[1] = dz_x @ w
+    # velocity, in the mass inner product
+    x[:] = 0.0
+    _mv(So, v, x, 1.0)
+    before[:] = 0.0
+    _spmv(Lo_p, Lo_i, Lo_d, x, before, 1.0)
+    w[:] = 0.0
+    _spmv(Mb_p, Mb_i, Mb_d, before, w, 1.0)
+    norms[2] = before @ w
+    _spmtv(Ln_p, Ln_i, Ln_d, w, y)
+    _mtv(Sn, y, v_n)
+    x[:] = 0.0
+    _mv(Sn, v_n, x, 1.0)
+    dz_v[:] = before
+    _spmv(Ln_p, Ln_i, Ln_d, x, dz_v, -1.0)
+    w[:] = 0.0
+    _spmv(Mb_p, Mb_i, Mb_d, dz_v, w, 1.0)
+    norms[3] = dz_v @ w
+    energies[0] = 0.5 * (v @ v + w2o @ (eta * eta))
+    energies[1] = 0.5 * (v_n @ v_n + w2n @ (eta_n * eta_n))
+    d_o = eta - eq_old
+    d_n = eta_n - eq_new
+    energies[2] = 0.5 * (v @ v + w2o @ (d_o * d_o))
+    energies[3] = 0.5 * (v_n @ v_n + w2n @ (d_n * d_n))
+
+
+def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation",
+              split: bool = False):
     """Carry the flexible state across a mode update through the component coordinates.
 
     The physical flexible motion ``z_b = L_b S eta`` of every body (its component coordinates,
@@ -319,7 +469,8 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     along the new configuration's rigid motions, which flexible modes may not carry (they are
     mass-orthogonal to them: no momentum; the rigid solver's motion is the system's); the rest,
     ``residual_*_flexible``, is what the truncation loses (along the truncated modes, or outside
-    what the new merge can represent)."""
+    what the new merge can represent; computed with ``split``: a run's updates skip it, a third
+    of the carry's cost, and ``comparisons.update_study`` asks for it)."""
     if carry not in CARRY_MODES:
         raise ValueError(f"carry must be one of {CARRY_MODES}, got {carry!r}")
     # the component matrices block-diagonal and the body maps stacked: the sums over bodies
@@ -329,28 +480,30 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     Lo, Ln = old.merged.L_stack, new.merged.L_stack
     quasi = u is not None and old.X is not None and new.X is not None
     about_eq = carry == "deviation" and u is not None and old.r > 0
+    eta = np.asarray(eta, float)
+    v = np.asarray(v, float)
+    w2o, w2n = old.omega ** 2, new.omega ** 2
     if about_eq:
-        eq_old = (old.Bm @ u) / np.maximum(old.omega ** 2, 1e-300)
-        eq_new = (new.Bm @ u) / np.maximum(new.omega ** 2, 1e-300)
+        eq_old = (old.Bm @ u) / np.maximum(w2o, 1e-300)
+        eq_new = (new.Bm @ u) / np.maximum(w2n, 1e-300)
+    else:
+        eq_old, eq_new = np.zeros(old.r), np.zeros(new.r)
+    nx = Lo.shape[1]
+    uu = np.zeros(old.Bm.shape[1]) if u is None else np.asarray(u, float)
+    Xo, Xn = (old.X, new.X) if quasi else (np.zeros((nx, len(uu))), np.zeros((nx, len(uu))))
+    eta_n, v_n = np.empty(new.r), np.empty(new.r)
+    dz_x, dz_v = np.empty(Lo.shape[0]), np.empty(Lo.shape[0])
+    norms, energies = np.empty(4), np.empty(4)
+    _carry_kernel(*_sparse_of(old.merged, "L", lambda: Lo), *_sparse_of(new.merged, "L", lambda: Ln),
+                  *_sparse_of(comps, "K", lambda: Kb), *_sparse_of(comps, "M", lambda: Mb),
+                  old.S, new.S, Xo, Xn, w2o, w2n, eq_old, eq_new, eta, v, uu,
+                  quasi, about_eq, eta_n, v_n, dz_x, dz_v, norms, energies)
 
-    def project(q, W, stiffness):
-        before = Lo @ (old.S @ q + old.X @ u) if (stiffness and quasi) else Lo @ (old.S @ q)
-        if stiffness and about_eq:
-            z = Lo @ (old.S @ (q - eq_old))
-        elif stiffness and quasi:
-            z = before - Ln @ (new.X @ u)
-        else:
-            z = before
-        q_new = new.S.T @ (Ln.T @ (W @ z))
-        if stiffness:
-            q_new = q_new / np.maximum(new.omega ** 2, 1e-300)
-        dz = z - Ln @ (new.S @ q_new)
-        if stiffness and about_eq:
-            q_new = q_new + eq_new
-        num = float(before @ (Mb @ before))
-        rem = float(dz @ (Mb @ dz))
+    def residuals(dz, num, rem):
         if num <= 0:
-            return q_new, 0.0, 0.0
+            return 0.0, 0.0
+        if not split:
+            return np.sqrt(rem / num), np.nan
         # what of dz lies along the new configuration's rigid motions: the flexible modes are
         # mass-orthogonal to them (they carry no momentum), so no carry can keep that part; what
         # lies outside the merged coordinates' range or along the truncated modes is lost by the
@@ -365,15 +518,16 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         y = new.modes.Z.T @ Mx
         c = new.S.T @ Mx
         flexible_part = float(y @ y) - float(c @ c)
-        return q_new, np.sqrt(rem / num), np.sqrt(max(outside + flexible_part, 0.0) / num)
+        return np.sqrt(rem / num), np.sqrt(max(outside + flexible_part, 0.0) / num)
 
-    eta_n, res_x, flex_x = project(eta, Kb, True)
-    v_n, res_v, flex_v = project(v, Mb, False)
-    info = {"energy_before": old.energy(eta, v), "energy_after": new.energy(eta_n, v_n),
-            "residual_disp": res_x, "residual_vel": res_v,
-            "residual_disp_flexible": flex_x, "residual_vel_flexible": flex_v}
+    res_x, flex_x = residuals(dz_x, norms[0], norms[1])
+    res_v, flex_v = residuals(dz_v, norms[2], norms[3])
+    info = {"energy_before": float(energies[0]), "energy_after": float(energies[1]),
+            "residual_disp": res_x, "residual_vel": res_v}
+    if split:
+        info.update(residual_disp_flexible=flex_x, residual_vel_flexible=flex_v)
     if about_eq:
         # the energy of the motion about the equilibrium: what the projection keeps
-        info["dynamic_energy_before"] = old.energy(eta - eq_old, v)
-        info["dynamic_energy_after"] = new.energy(eta_n - eq_new, v_n)
+        info["dynamic_energy_before"] = float(energies[2])
+        info["dynamic_energy_after"] = float(energies[3])
     return eta_n, v_n, info

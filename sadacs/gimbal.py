@@ -159,6 +159,14 @@ def check_regular(name: str, sequence: str, angles, free, tol: float = 1e-3, Pi=
         (a, b, c), (d, e, f), (g, h, i) = Pi.tolist()
         if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) >= 1.5 * tol:
             return
+    elif Pi is not None:
+        cols = [k for k, f in enumerate(np.asarray(free, bool).tolist()) if f]
+        if len(cols) == 2:
+            # two unit columns: s_min = sqrt(1 - |g_i . g_j|) (singularity_measure), from Python floats
+            (i, j), P = cols, Pi.tolist()
+            dot = P[0][i] * P[0][j] + P[1][i] * P[1][j] + P[2][i] * P[2][j]
+            if 1.0 - abs(dot) >= tol * tol:
+                return
     s = singularity_measure(axes, angles, free, Pi)
     if s < tol:
         kind = "proper Euler" if axes[0] == axes[2] else "Tait-Bryan"

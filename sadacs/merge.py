@@ -251,7 +251,8 @@ class _Static:
         # the transport of the inboard interface motion to the component origin
         self.free = [np.flatnonzero(hd.free) for hd in system.hinges]
         # the columns of the free axes' rotations in a rigid-motion block, the root's unit motions
-        self.free_cols = [6 + hd.free_index[f] for hd, f in zip(system.hinges, self.free)]
+        # the columns of each hinge's free axes: consecutive (a slice: a view, not a gather)
+        self.free_cols = [_as_slice(6 + hd.free_index[f]) for hd, f in zip(system.hinges, self.free)]
         self.root_motion = np.zeros((6, 6 + system.n_free))
         self.root_motion[:, :6] = np.eye(6)
         self.eye_free = np.eye(system.n_free)
@@ -307,6 +308,14 @@ def _add_coupling(out, start, n_indep, J, V, A_ID, A_DD) -> None:
             out[J[a], J[c]] += t
 
 
+def _as_slice(idx: np.ndarray):
+    """``idx`` as a slice if its entries are consecutive, else as it is."""
+    idx = np.asarray(idx, int)
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
+
+
 def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
           check: bool = True) -> Merged:
     """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles).
@@ -320,6 +329,7 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
     L = [None] * system.n_bodies
     C_qp = [None] * len(system.hinges)
     Qi = [None] * len(system.hinges)
+    G = [None] * len(system.hinges)           # the free axes' rotations in the q frame
     none = np.zeros(0, dtype=int)
     for b in system.order:
         comp = system.comps[b]
@@ -346,7 +356,8 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         np.matmul(C, W[3:], out=V[3:, :nw])
         if len(free):
             Qi[h] = E.T @ Pi                                  # eq 9
-            np.matmul(hd.q_triad, Qi[h][:, free], out=V[3:, nw:])
+            G[h] = hd.q_triad @ Qi[h][:, free]
+            V[3:, nw:] = G[h]
             J = np.concatenate([J, st.theta_J[h]])
         if comp.rigid:
             # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
@@ -365,15 +376,16 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             _add_coupling(K, Lb.start, len(Lb.indep), Lb.J, Lb.V, *blocks[1])
     M = 0.5 * (M + M.T)
     K = 0.5 * (K + K.T)
-    R = rigid_basis(system, offsets, theta_index, nx, angles, C_qp, Qi)
+    R = rigid_basis(system, offsets, theta_index, nx, angles, C_qp, Qi, G)
     return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs)
 
 
-def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None) -> list[np.ndarray]:
+def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None, G=None) -> list[np.ndarray]:
     """Linearised rigid motion of each body: (6, 6 + n_free) per body, [u, theta] at its
     component origin in its component frame, for unit root motions (6, at the root origin in
     the root frame) and unit rotations of each free gimbal axis. ``C_qp``, ``Qi``: the hinges'
-    rotations and Qi matrices at ``angles`` if the caller has them."""
+    rotations and Qi matrices at ``angles`` if the caller has them; ``G``: the free axes'
+    rotations in the q frame, ``q_triad @ Qi[:, free]`` per hinge (the merge's)."""
     st = _static(system)
     nr = 6 + system.n_free
     mot = [None] * system.n_bodies
@@ -388,8 +400,11 @@ def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None) -
         np.matmul(C, m_p[3:], out=m_q[3:])
         free = st.free[h]
         if len(free):
-            Q = Qi_matrix(hd.axes, angles[h]) if Qi is None or Qi[h] is None else Qi[h]
-            m_q[3:, st.free_cols[h]] += hd.q_triad @ Q[:, free]
+            if G is None or G[h] is None:
+                Q = Qi_matrix(hd.axes, angles[h]) if Qi is None or Qi[h] is None else Qi[h]
+                m_q[3:, st.free_cols[h]] += hd.q_triad @ Q[:, free]
+            else:
+                m_q[3:, st.free_cols[h]] += G[h]
         mot[b] = st.T_in[h] @ m_q
     return mot
 
@@ -405,11 +420,11 @@ def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
     return z
 
 
-def rigid_basis(system: System, offsets, theta_index, nx, angles, C_qp=None, Qi=None) -> np.ndarray:
+def rigid_basis(system: System, offsets, theta_index, nx, angles, C_qp=None, Qi=None, G=None) -> np.ndarray:
     """(nx, 6 + n_free) linearised rigid modes in merged coordinates."""
     nr = 6 + system.n_free
     R = np.zeros((nx, nr))
-    mot = rigid_body_motions(system, angles, C_qp, Qi)
+    mot = rigid_body_motions(system, angles, C_qp, Qi, G)
     T = _static(system).T_coord
     for b in system.order:
         start, indep, _ = offsets[b]

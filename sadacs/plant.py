@@ -15,6 +15,7 @@ reads it]``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -333,10 +334,18 @@ class Plant:
     def u_open(self, t) -> np.ndarray:
         """Open-loop inputs (len(t), n_in) at times t (array)."""
         t = np.atleast_1d(np.asarray(t, float))
-        U = np.zeros((len(t), self.inputs.n_in))
-        for term in self.terms:
-            U += np.outer(term.value(t), term.column)
-        return U
+        if not self.terms:
+            return np.zeros((len(t), self.inputs.n_in))
+        # one product (len(t), n_terms) @ (n_terms, n_in): a table of 4096 RK steps summed term
+        # by term through outer products took 2.5 ms for one term, the product 0.5 ms
+        V = np.empty((len(t), len(self.terms)))
+        for j, term in enumerate(self.terms):
+            V[:, j] = term.value(t)
+        return V @ self._columns
+
+    @cached_property
+    def _columns(self) -> np.ndarray:
+        return np.array([term.column for term in self.terms], float).reshape(len(self.terms), self.inputs.n_in)
 
     def drives(self, cols) -> bool:
         """Whether any open-loop term acts on the input columns ``cols`` (slice or indices)."""

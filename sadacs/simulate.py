@@ -119,7 +119,8 @@ class Simulator(Scene):
                  retained: int | None = None, residual: bool | None = None,
                  mode_updates: bool | None = None, flexible: bool = True, shared_modes: dict | None = None,
                  damping_model: str | None = None, update_ahead: float = 1.0,
-                 update_carry: str = "deviation", inertial_loads: bool | None = None):
+                 update_carry: str = "deviation", inertial_loads: bool | None = None,
+                 update_diagnostics: bool = False):
         """``system``: a built system of this scenario (else built here). ``shared_modes``: a
         dict of flexible models by exact configuration, shared with other simulators of the same
         plant (same :func:`plant_key`: their FB at a configuration is identical), e.g. the points
@@ -130,7 +131,10 @@ class Simulator(Scene):
         (module docstring, item 4; 0: at the RB angles). ``update_carry``: what an update
         projects (``flexible.map_state``'s ``carry``: "deviation" from the quasi-static
         equilibrium, or the "total" displacement). ``inertial_loads``: override
-        ``solver.inertial_loads`` (the rigid motion's velocity-product loads on the FB)."""
+        ``solver.inertial_loads`` (the rigid motion's velocity-product loads on the FB).
+        ``update_diagnostics``: record in each update's entry the part of its projection residual
+        off the new rigid motions (``map_state``'s ``split``; for studies, it costs a third of
+        the carry)."""
         t0 = time.perf_counter()
         if inertial_loads is not None and not isinstance(inertial_loads, (bool, np.bool_)):
             raise TypeError(f"inertial_loads must be True, False or None, got {inertial_loads!r}")
@@ -147,6 +151,7 @@ class Simulator(Scene):
         if update_carry not in CARRY_MODES:
             raise ValueError(f"update_carry must be one of {CARRY_MODES}, got {update_carry!r}")
         self.update_carry = update_carry
+        self.update_diagnostics = bool(update_diagnostics)
         self.retained_override = retained if retained is not None else sc.solver.retained_modes
         self.counters = {"steps": 0, "rhs_evals": 0, "merges": 0, "eigensolutions": 0,
                          "mode_updates": 0, "mode_cache_hits": 0,
@@ -384,7 +389,8 @@ class Simulator(Scene):
                 angles[hh, a] = at[i]
             new = self.flexible_at(angles, keep=fb.r)
             self.counters["mode_updates"] += 1
-            eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev, carry=self.update_carry)
+            eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev, carry=self.update_carry,
+                                                      split=self.update_diagnostics)
             i_max = int(np.argmax(dev))
             hh, a = s.free_axes[i_max]
             info.update({"time": t_now, "hinge": s.hinges[hh].name, "axis": a + 1,
@@ -648,7 +654,7 @@ class Simulator(Scene):
             fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
             fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial)
-        if not _loop.run_samples.signatures:
+        if not _loop.run_samples.overloads:        # (a dict: `.signatures` builds a list, 30 us)
             self._load_loop(args)
         res = _loop.run_samples(*args)
         if fp["mom"] is not None:
@@ -910,7 +916,7 @@ def _loop_needs_compiling() -> bool:
     no entry for the current sources in numba's disk cache (numba's private cache API; False
     when it cannot tell)."""
     d = _loop.run_samples
-    if d.signatures:
+    if d.overloads:
         return False
     try:
         return not d._cache._cache_file._load_index()

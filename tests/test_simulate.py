@@ -391,8 +391,8 @@ def test_projection_residual_split_off_the_rigid_motions():
         sim, s, old, new = chain4_update(extra)
         rng = np.random.default_rng(3)
         eta, v, u = rng.standard_normal(old.r), rng.standard_normal(old.r), rng.standard_normal(sim.n_in)
-        _, _, moved = map_state(old, new, s.comps, eta, v, u)
-        _, _, still = map_state(old, old, s.comps, eta, v, u)
+        _, _, moved = map_state(old, new, s.comps, eta, v, u, split=True)
+        _, _, still = map_state(old, old, s.comps, eta, v, u, split=True)
         for q in ("disp", "vel"):
             assert 0.0 <= moved[f"residual_{q}_flexible"] <= moved[f"residual_{q}"] + 1e-15
             assert still[f"residual_{q}"] < 1e-10 and still[f"residual_{q}_flexible"] < 1e-10

@@ -363,14 +363,15 @@ def _mtv(A, x, out):
 
 @nb.njit(**_JIT)
 def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb_i, Mb_d,
-                  So, Sn, Xo, Xn, w2o, w2n, eq_old, eq_new, eta, v, u, quasi, about_eq,
+                  So, Sn, Xo, Xn, w2o, w2n, eq_old, eq_new, vd_old, vd_new, eta, v, u, quasi, about_eq,
                   eta_n, v_n, dz_x, dz_v, norms, energies):
     """The two projections of :func:`map_state` in one compiled call (its docstring states them):
     the displacement ``eta_n`` in the stiffness inner product, the velocity ``v_n`` in the mass
     one, their remainders ``dz_x``, ``dz_v`` in the bodies' coordinates, and ``norms`` = the
     mass-weighted squares [before_x, remainder_x, before_v, remainder_v]; ``energies`` = the
     modal energies before and after, of the whole motion and (``about_eq``) of the motion about
-    the equilibria ``eq_old``, ``eq_new`` (``w2o``, ``w2n``: the squared frequencies). The body maps
+    the quasi-static motions (``eq_old``, ``eq_new`` and their rates ``vd_old``, ``vd_new``;
+    ``w2o``, ``w2n``: the squared frequencies). The body maps
     ``L`` (old, new) and the bodies' ``Kb``, ``Mb`` in CSR (indptr, indices, data): a few dozen
     small products, whose calls from Python were most of an update's carry."""
     nz = len(Lo_p) - 1
@@ -412,7 +413,8 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     w[:] = 0.0
     _spmv(Mb_p, Mb_i, Mb_d, dz_x, w, 1.0)
     norms[1] = dz_x @ w
-    # velocity, in the mass inner product
+    # velocity, in the mass inner product: the whole (``before``), and what is projected (its
+    # deviation from the old quasi-static velocity, or the whole)
     x[:] = 0.0
     _mv(So, v, x, 1.0)
     before[:] = 0.0
@@ -420,12 +422,23 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     w[:] = 0.0
     _spmv(Mb_p, Mb_i, Mb_d, before, w, 1.0)
     norms[2] = before @ w
+    if about_eq:
+        x[:] = 0.0
+        _mv(So, v - vd_old, x, 1.0)
+        z[:] = 0.0
+        _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
+        w[:] = 0.0
+        _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
+    else:
+        z[:] = before
     _spmtv(Ln_p, Ln_i, Ln_d, w, y)
     _mtv(Sn, y, v_n)
     x[:] = 0.0
     _mv(Sn, v_n, x, 1.0)
-    dz_v[:] = before
+    dz_v[:] = z
     _spmv(Ln_p, Ln_i, Ln_d, x, dz_v, -1.0)
+    if about_eq:
+        v_n += vd_new
     w[:] = 0.0
     _spmv(Mb_p, Mb_i, Mb_d, dz_v, w, 1.0)
     norms[3] = dz_v @ w
@@ -433,12 +446,14 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     energies[1] = 0.5 * (v_n @ v_n + w2n @ (eta_n * eta_n))
     d_o = eta - eq_old
     d_n = eta_n - eq_new
-    energies[2] = 0.5 * (v @ v + w2o @ (d_o * d_o))
-    energies[3] = 0.5 * (v_n @ v_n + w2n @ (d_n * d_n))
+    e_o = v - vd_old
+    e_n = v_n - vd_new
+    energies[2] = 0.5 * (e_o @ e_o + w2o @ (d_o * d_o))
+    energies[3] = 0.5 * (e_n @ e_n + w2n @ (d_n * d_n))
 
 
 def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, carry: str = "deviation",
-              split: bool = False):
+              split: bool = False, u_rate=None):
     """Carry the flexible state across a mode update through the component coordinates.
 
     The physical flexible motion ``z_b = L_b S eta`` of every body (its component coordinates,
@@ -459,13 +474,21 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     paper-chain4 (ci, 5 deg updates merged at the rigid angles, against the converged
     reference): appendage-4 tip 0.067 -> 0.039 of its flexible excursion (0.046 at 0.25 deg),
     vibration after the loads 2.97 -> 1.29 x the reference's (``reports/update-study``: the
-    centred merges of ``sadacs.simulate`` beside it).
+    centred merges of ``sadacs.simulate`` beside it). With ``u_rate`` (the input's slope over
+    the last step, its first-order hold) the velocity is carried the same way: its deviation
+    from the old quasi-static velocity ``Omega^-2 Bm u_rate`` is projected and the new model's
+    ``Omega'^-2 Bm' u_rate`` added back. Carried whole, the old quasi-static velocity, which
+    the new model's does not match, is released as free vibration at every update made while
+    the loads change: on paper-chain4 (ci, 5 deg, centred) the vibration after the loads was
+    0.36 x the reference's, and is 0.94 x with the rate (appendage-4 tip 9 % -> 4 % off its
+    value at 0.25 deg, same 4 updates; the energy the projections lose is 2 %, and frequencies
+    corrected after the loads change it by 0.3 %: neither was the cause).
 
     Returns (eta_new, v_new, info): energies before/after (with ``"deviation"`` also those of the
-    motion about the equilibrium, ``dynamic_energy_*``) and the projection residuals of
+    motion about the quasi-static motion, ``dynamic_energy_*``) and the projection residuals of
     displacement and velocity (``residual_disp``, ``residual_vel``): the mass-weighted norm of
     what the new retained modes cannot represent of what is projected, over that of the
-    flexible displacement (modal plus ``X u``) or velocity before the update. Part of it lies
+    flexible displacement (modal plus ``X u``) or velocity (whole) before the update. Part of it lies
     along the new configuration's rigid motions, which flexible modes may not carry (they are
     mass-orthogonal to them: no momentum; the rigid solver's motion is the system's); the rest,
     ``residual_*_flexible``, is what the truncation loses (along the truncated modes, or outside
@@ -483,11 +506,13 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     eta = np.asarray(eta, float)
     v = np.asarray(v, float)
     w2o, w2n = old.omega ** 2, new.omega ** 2
+    eq_old, eq_new, vd_old, vd_new = np.zeros(old.r), np.zeros(new.r), np.zeros(old.r), np.zeros(new.r)
     if about_eq:
         eq_old = (old.Bm @ u) / np.maximum(w2o, 1e-300)
         eq_new = (new.Bm @ u) / np.maximum(w2n, 1e-300)
-    else:
-        eq_old, eq_new = np.zeros(old.r), np.zeros(new.r)
+        if u_rate is not None:
+            vd_old = (old.Bm @ u_rate) / np.maximum(w2o, 1e-300)
+            vd_new = (new.Bm @ u_rate) / np.maximum(w2n, 1e-300)
     nx = Lo.shape[1]
     uu = np.zeros(old.Bm.shape[1]) if u is None else np.asarray(u, float)
     Xo, Xn = (old.X, new.X) if quasi else (np.zeros((nx, len(uu))), np.zeros((nx, len(uu))))
@@ -496,7 +521,7 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     norms, energies = np.empty(4), np.empty(4)
     _carry_kernel(*_sparse_of(old.merged, "L", lambda: Lo), *_sparse_of(new.merged, "L", lambda: Ln),
                   *_sparse_of(comps, "K", lambda: Kb), *_sparse_of(comps, "M", lambda: Mb),
-                  old.S, new.S, Xo, Xn, w2o, w2n, eq_old, eq_new, eta, v, uu,
+                  old.S, new.S, Xo, Xn, w2o, w2n, eq_old, eq_new, vd_old, vd_new, eta, v, uu,
                   quasi, about_eq, eta_n, v_n, dz_x, dz_v, norms, energies)
 
     def residuals(dz, num, rem):

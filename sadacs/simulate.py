@@ -390,7 +390,7 @@ class Simulator(Scene):
             new = self.flexible_at(angles, keep=fb.r)
             self.counters["mode_updates"] += 1
             eta_new, etad_new, info = map_state(fb, new, s.comps, eta, etad, u_prev, carry=self.update_carry,
-                                                      split=self.update_diagnostics)
+                                                      split=self.update_diagnostics, u_rate=u_rate)
             i_max = int(np.argmax(dev))
             hh, a = s.free_axes[i_max]
             info.update({"time": t_now, "hinge": s.hinges[hh].name, "axis": a + 1,

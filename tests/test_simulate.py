@@ -352,6 +352,44 @@ def test_centred_merges_converge_faster_in_the_threshold():
     assert err[0.0, 0.5][0] < 0.6 * err[0.0, 1.0][0] and err[1.0, 0.5][0] < 0.6 * err[1.0, 1.0][0], err
 
 
+def test_deviation_carry_takes_a_quasi_static_motion_to_the_new_one():
+    """With the input's rate (``u_rate``), the deviation carry also subtracts the quasi-static
+    velocity: a state moving with the old model's quasi-static response to a changing input
+    (eta = Omega^-2 Bm u, v = Omega^-2 Bm u_dot) becomes exactly the new model's after a 5 deg
+    update, with no energy about it (nothing released as vibration); without the rate, the old
+    quasi-static velocity is carried whole and the new model starts off its own."""
+    sim, s, old, new = chain4_update()
+    rng = np.random.default_rng(4)
+    u, ud = rng.standard_normal(sim.n_in), rng.standard_normal(sim.n_in)
+    eq = lambda m, x: m.Bm @ x / m.omega ** 2
+    eta_n, v_n, info = map_state(old, new, s.comps, eq(old, u), eq(old, ud), u, u_rate=ud)
+    np.testing.assert_allclose(eta_n, eq(new, u), rtol=0, atol=1e-12 * np.abs(eq(new, u)).max())
+    np.testing.assert_allclose(v_n, eq(new, ud), rtol=0, atol=1e-12 * np.abs(eq(new, ud)).max())
+    assert info["dynamic_energy_after"] <= 1e-24 * info["energy_before"], info
+    _, v_whole, info_whole = map_state(old, new, s.comps, eq(old, u), eq(old, ud), u)
+    assert np.abs(v_whole - eq(new, ud)).max() > 1e-3 * np.abs(eq(new, ud)).max()
+    # nothing of the (zero) deviation is lost; carried whole, part of the velocity is
+    assert info["residual_vel"] < 1e-12 < info_whole["residual_vel"], (info, info_whole)
+
+
+def test_coarse_updates_keep_the_vibration_after_the_loads():
+    """paper-chain4 (ci): the appendage-4 tip's flexible vibration after the drive ends (4 s) at
+    the default 5 deg updates (4 of them) against sadacs's own run at 0.25 deg (66): measured
+    0.90 of it with the quasi-static velocity carried as the displacement is (0.35 when the
+    velocity was carried whole, which released the old model's quasi-static velocity as free
+    vibration at each update during the drive)."""
+    from comparisons.compare import rigid_response
+    from comparisons.update_study import vibration_rms
+    path = "comparisons/scenarios/paper-chain4.toml"
+    rigid_df, system = rigid_response(load_scenario(path, variant="ci"))
+    vib = {}
+    for thr in (5.0, 0.25):
+        sc = load_scenario(path, [f"solver.update_threshold_deg={thr}"], variant="ci")
+        vib[thr] = vibration_rms(Simulator(sc, system=system).run(progress=False).to_frame(), rigid_df,
+                                 "sensor.app4.tip.disp.z", 4.0)
+    assert 0.8 < vib[5.0] / vib[0.25] < 1.2, vib
+
+
 def test_a_mode_rising_past_the_cutoff_stays_retained_across_updates():
     """paper-chain4 (ci) at 1 deg updates: a 24.9 Hz system mode rises past the 25 Hz cutoff as
     the shoulder moves. Dropping it at that update takes its motion with it (measured: velocity

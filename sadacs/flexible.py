@@ -28,7 +28,7 @@ from scipy.linalg import lapack
 
 from .damping import clamped_damping
 from .memo import by_identity
-from .merge import Merged
+from .merge import Merged, dense_to_csr
 from .modes import SystemModes, residual_flexibility, rigid_coordinates
 
 
@@ -288,37 +288,12 @@ def _mass_factor(merged: Merged) -> np.ndarray:
     return by_identity(_MASS_FACTORS, (merged,), factor)
 
 
-@nb.njit(**_JIT)
-def _csr(A):
-    """(indptr, indices, data) of a dense matrix's nonzero entries, row by row (compiled: numpy's
-    nonzero and gathers took 70 us of an update for the stacked body maps)."""
-    n, m = A.shape
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):
-        c = 0
-        for j in range(m):
-            if A[i, j] != 0.0:
-                c += 1
-        indptr[i + 1] = indptr[i] + c
-    indices = np.empty(indptr[n], dtype=np.int64)
-    data = np.empty(indptr[n])
-    k = 0
-    for i in range(n):
-        for j in range(m):
-            if A[i, j] != 0.0:
-                indices[k] = j
-                data[k] = A[i, j]
-                k += 1
-    return indptr, indices, data
-
-
 _CSR: dict = {}
 
 
 def _sparse_of(key_obj, which: str, dense) -> tuple:
-    """The CSR form of ``dense()`` kept per object (a merged model's stacked body maps: 2 % of
-    their entries are nonzero on paper-tree-slew; the bodies' block-diagonal M and K)."""
-    return by_identity(_CSR, (key_obj,), lambda: _csr(dense()), which)
+    """The CSR form of ``dense()`` kept per object (the bodies' block-diagonal M and K)."""
+    return by_identity(_CSR, (key_obj,), lambda: dense_to_csr(dense()), which)
 
 
 @nb.njit(**_JIT)
@@ -500,7 +475,6 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     # below are then single products (z = L x for all bodies at once)
     Mb = _block_diagonal(comps, "M")
     Kb = _block_diagonal(comps, "K")
-    Lo, Ln = old.merged.L_stack, new.merged.L_stack
     quasi = u is not None and old.X is not None and new.X is not None
     about_eq = carry == "deviation" and u is not None and old.r > 0
     eta = np.asarray(eta, float)
@@ -513,13 +487,13 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         if u_rate is not None:
             vd_old = (old.Bm @ u_rate) / np.maximum(w2o, 1e-300)
             vd_new = (new.Bm @ u_rate) / np.maximum(w2n, 1e-300)
-    nx = Lo.shape[1]
+    nx, nz = old.merged.nx, Mb.shape[0]
     uu = np.zeros(old.Bm.shape[1]) if u is None else np.asarray(u, float)
     Xo, Xn = (old.X, new.X) if quasi else (np.zeros((nx, len(uu))), np.zeros((nx, len(uu))))
     eta_n, v_n = np.empty(new.r), np.empty(new.r)
-    dz_x, dz_v = np.empty(Lo.shape[0]), np.empty(Lo.shape[0])
+    dz_x, dz_v = np.empty(nz), np.empty(nz)
     norms, energies = np.empty(4), np.empty(4)
-    _carry_kernel(*_sparse_of(old.merged, "L", lambda: Lo), *_sparse_of(new.merged, "L", lambda: Ln),
+    _carry_kernel(*old.merged.L_csr, *new.merged.L_csr,
                   *_sparse_of(comps, "K", lambda: Kb), *_sparse_of(comps, "M", lambda: Mb),
                   old.S, new.S, Xo, Xn, w2o, w2n, eq_old, eq_new, vd_old, vd_new, eta, v, uu,
                   quasi, about_eq, eta_n, v_n, dz_x, dz_v, norms, energies)
@@ -536,6 +510,7 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         # part off the rigid motions has the coordinates Z^T M' x (Z: the M'-orthonormal
         # complement), of which S'^T M' x along the retained modes (zero for the velocity, the
         # mass-weighted projection; not for the displacement, stiffness-weighted)
+        Ln = new.merged.L_stack
         x, _ = lapack.dpotrs(_mass_factor(new.merged), Ln.T @ (Mb @ dz))
         off = Ln @ x
         outside = float((dz - off) @ (Mb @ (dz - off)))

@@ -24,7 +24,7 @@ bookkeeping plus scatter-adds of blocks, never a product with a dense selector.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numba as nb
@@ -55,6 +55,7 @@ class Merged:
     rigid_basis: np.ndarray
     C_qp: tuple
     springs: bool
+    csr_plan: tuple | None = field(default=None, compare=False, repr=False)
 
     @property
     def nx(self) -> int:
@@ -79,6 +80,71 @@ class Merged:
                 _add_block(A, r0, Lb.dep, Lb.J, Lb.V)
             r0 += Lb.n
         return A
+
+
+    @cached_property
+    def L_csr(self) -> tuple:
+        """``L_stack`` in CSR, (indptr, indices, data): its layout is the system's (the unit
+        entries of the independent coordinates, each body's dense block ``V`` over its columns
+        ``J``), so a merge fills the data only (10 us; the dense stack and its nonzeros took 50 us
+        of a paper-tree-slew update's carry)."""
+        if self.csr_plan is None:                    # (a merge built without the system's plan)
+            return dense_to_csr(self.L_stack)
+        indptr, indices, vpos, vsrc, nnz = self.csr_plan
+        data = np.ones(nnz)
+        blocks = [Lb.V.ravel() for Lb in self.L if len(Lb.dep)]
+        if blocks:
+            data[vpos] = np.concatenate(blocks)[vsrc]
+        return indptr, indices, data
+
+
+@nb.njit(cache=True)
+def dense_to_csr(A):
+    """(indptr, indices, data) of a dense matrix's nonzero entries, row by row (compiled: numpy's
+    nonzero and gathers took 70 us for a mode update's stacked body maps)."""
+    n, m = A.shape
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for j in range(m):
+            if A[i, j] != 0.0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    k = 0
+    for i in range(n):
+        for j in range(m):
+            if A[i, j] != 0.0:
+                indices[k] = j
+                data[k] = A[i, j]
+                k += 1
+    return indptr, indices, data
+
+
+def _csr_plan(L) -> tuple:
+    """The CSR layout of the stacked body maps ``L`` (:attr:`Merged.L_csr`): (indptr, indices,
+    vpos, vsrc, nnz), the entries at ``vpos`` taking the concatenated ``V.ravel()`` at ``vsrc``
+    and the others 1."""
+    rows, cols, src, r0, voff = [], [], [], 0, 0
+    for Lb in L:
+        rows.append(r0 + np.asarray(Lb.indep, np.int64))
+        cols.append(Lb.start + np.arange(len(Lb.indep), dtype=np.int64))
+        src.append(np.full(len(Lb.indep), -1, np.int64))
+        if len(Lb.dep):
+            nd, nj = Lb.V.shape
+            rows.append(np.repeat(r0 + np.asarray(Lb.dep, np.int64), nj))
+            cols.append(np.tile(np.asarray(Lb.J, np.int64), nd))
+            src.append(voff + np.arange(nd * nj, dtype=np.int64))
+            voff += nd * nj
+        r0 += Lb.n
+    rows, cols, src = np.concatenate(rows), np.concatenate(cols), np.concatenate(src)
+    order = np.argsort(rows, kind="stable")
+    indptr = np.zeros(r0 + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=r0), out=indptr[1:])
+    src = src[order]
+    vpos = np.flatnonzero(src >= 0)
+    return indptr, cols[order], vpos, src[vpos], len(rows)
 
 
 def hinge_rotation(system: System, h: int, angles: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
@@ -219,7 +285,8 @@ class _Static:
     of every body's M and K scatter into constant parts ``M0``, ``K0`` (with the springs in
     ``K0s``); a mode update adds only the coupling blocks through the dependent coordinates."""
     __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord",
-                 "free", "theta_J", "T_rigid_in", "port_plan", "free_cols", "root_motion", "eye_free")
+                 "free", "theta_J", "T_rigid_in", "port_plan", "free_cols", "root_motion", "eye_free",
+                 "csr_plan")
 
     def __init__(self, system: System):
         self.offsets, self.theta_index, self.nx = layout(system)
@@ -250,8 +317,8 @@ class _Static:
         # per hinge: its free axes, their flexible angles' positions in x, and (rigid q body)
         # the transport of the inboard interface motion to the component origin
         self.free = [np.flatnonzero(hd.free) for hd in system.hinges]
-        # the columns of the free axes' rotations in a rigid-motion block, the root's unit motions
-        # the columns of each hinge's free axes: consecutive (a slice: a view, not a gather)
+        # the columns of the free axes' rotations in a rigid-motion block (consecutive: a slice, a
+        # view rather than a gather), the root's unit motions
         self.free_cols = [_as_slice(6 + hd.free_index[f]) for hd, f in zip(system.hinges, self.free)]
         self.root_motion = np.zeros((6, 6 + system.n_free))
         self.root_motion[:, :6] = np.eye(6)
@@ -260,6 +327,7 @@ class _Static:
         self.T_rigid_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard])
                            if system.comps[hd.q_body].rigid else None for hd in system.hinges]
         self.port_plan = [None] * len(system.hinges)       # per hinge, at the first merge (_port_plan)
+        self.csr_plan = None                                # the body maps' CSR layout (_csr_plan)
 
 
 def _static(system: System) -> _Static:
@@ -377,7 +445,9 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
     M = 0.5 * (M + M.T)
     K = 0.5 * (K + K.T)
     R = rigid_basis(system, offsets, theta_index, nx, angles, C_qp, Qi, G)
-    return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs)
+    if st.csr_plan is None:
+        st.csr_plan = _csr_plan(L)
+    return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs, st.csr_plan)
 
 
 def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None, G=None) -> list[np.ndarray]:

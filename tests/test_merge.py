@@ -313,3 +313,7 @@ def test_merge_equals_the_congruence_sum_of_its_body_maps(d, dtheta):
             assert np.allclose(m.K, K, rtol=0, atol=1e-13 * max(np.abs(K).max(), 1e-300))
             # the dense stack of the body maps the mode updates carry the state through
             assert np.array_equal(m.L_stack, np.vstack([Lb.toarray() for Lb in m.L]))
+            # and in CSR from the system's layout (what the carry's kernel reads)
+            from scipy.sparse import csr_matrix
+            indptr, indices, data = m.L_csr
+            assert np.array_equal(csr_matrix((data, indices, indptr), shape=m.L_stack.shape).toarray(), m.L_stack)

@@ -7,15 +7,33 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from sadacs.cli import add_common, cache_arg, incomplete_path, output_path, build_parser, run
+from sadacs.cli import add_common, cache_arg, count_option, incomplete_path, output_path, build_parser, run
 
 
 def cmd_reference(args) -> int:
     from sadacs.scenario import load_scenario
     from sadacs.results import write_table
 
+    from sadacs.scenario import ScenarioError
+
     out = output_path(args)
-    sc = load_scenario(args.file, args.overrides, args.variant)
+    overrides = list(args.overrides)
+    if args.step is not None:
+        # --step is reference.step given on the command line: the file's rules apply to it (a
+        # step of 0 was a ZeroDivisionError, -1, inf or one longer than solver.step ran silently
+        # at solver.step)
+        step = args.step.strip()
+        if step != "auto":
+            try:
+                float(step)
+            except ValueError:
+                raise ScenarioError(f"{args.file}: --step: a step in seconds or \"auto\", got {args.step!r}") from None
+        overrides.append('reference.step="auto"' if step == "auto" else f"reference.step={step}")
+    try:
+        sc = load_scenario(args.file, overrides, args.variant)
+    except ScenarioError as e:
+        raise ScenarioError(f"{e} (from --step {args.step})" if args.step is not None and "reference.step" in str(e)
+                            else str(e)) from None
     if args.rigid:
         from reference.pinocchio_run import run_rigid
         res = run_rigid(sc, cache_dir=cache_arg(args))
@@ -25,7 +43,7 @@ def cmd_reference(args) -> int:
         return 0
     from reference.exudyn_run import ReferenceFailed, run_reference
     try:
-        ref = run_reference(sc, step=args.step, progress=not args.quiet, cache_dir=cache_arg(args),
+        ref = run_reference(sc, progress=not args.quiet, cache_dir=cache_arg(args),
                             use_cache=not args.no_cache)
     except ReferenceFailed as e:
         # keep what was computed, as `simulate` does: the table up to the failure, marked incomplete
@@ -39,16 +57,22 @@ def cmd_reference(args) -> int:
         raise
     write_table(ref.result.to_frame(), out)
     # the physics check compare applies (comparisons.health, without the rigid baseline): a run
-    # that went outside the linear elastic model is written, but said (an outside user's diverged
-    # gimbal, its plate tip moved 0.56 m on 1.2 m, was reported as a plain success)
+    # that went outside the linear elastic model is written for inspection but is a failed run,
+    # exit 3 as simulate's monitor makes it (an outside user's diverged gimbal, its plate tip
+    # moved 0.56 m on 1.2 m, and the spin-up beam at W = 10, 105 m on 10 m, were plain successes)
     from sadacs.system import build_system
     from comparisons.health import check_run
     try:
         causes = check_run(ref.result.to_frame(), sc, build_system(sc, cache_arg(args)), None, "reference")
     except Exception as e:  # noqa: BLE001 - the table is written: a check that cannot run says so
-        causes = [f"the physics check could not run ({type(e).__name__}: {e})"]
-    for cause in causes:
-        print(f"warning: {sc.name}: {cause}", file=sys.stderr)
+        print(f"warning: {sc.name}: the physics check could not run ({type(e).__name__}: {e})", file=sys.stderr)
+        causes = []
+    if causes:
+        for cause in causes:
+            print(f"error: {sc.name}: {cause}", file=sys.stderr)
+        print(f"{sc.name}: the Exudyn reference FAILED its physics check (its table, written for inspection: "
+              f"{out})", file=sys.stderr)
+        return 3
     how = (f"from the result cache (not run now; the original run took {ref.wall_s:.3f} s)"
            if ref.counters.get("cached") else f"{ref.wall_s:.3f} s")
     auto = ref.counters.get("auto")
@@ -66,6 +90,7 @@ def cmd_reference(args) -> int:
 def cmd_compare(args) -> int:
     from comparisons.compare import compare_scenario
 
+    count_option(args.repeats, "--repeats")
     summary = compare_scenario(args.file, args.out, args.overrides, args.variant, repeats=args.repeats,
                                matched=not args.no_matched, cache_dir=cache_arg(args),
                                progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
@@ -107,6 +132,8 @@ def cmd_gate(args) -> int:
 def cmd_bench(args) -> int:
     from comparisons.work_precision import run as work_precision
 
+    count_option(args.repeats, "--repeats")
+    count_option(args.ref_repeats, "--ref-repeats")
     s = work_precision(args.file, args.variant, args.overrides, args.out, args.repeats, args.ref_repeats, args.quick,
                        progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
     for x in s["speedups"]:
@@ -123,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     add_common(p)
     p.add_argument("-o", "--output", required=True, help="output table, .csv or .parquet")
     p.add_argument("--rigid", action="store_true", help="the rigid tree through Pinocchio")
-    p.add_argument("--step", type=float, default=None, help="override reference.step (s)")
+    p.add_argument("--step", default=None, help='override reference.step (s, or "auto"); the file\'s rules apply')
     p.add_argument("--no-cache", action="store_true", help="run the reference even if its result is cached")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("-q", "--quiet", action="store_true")

@@ -34,6 +34,24 @@ from .metrics import channel_of, quantity
 FLEX_ROTATION_LIMIT = 0.2
 
 
+def _divergence_causes(sc) -> str:
+    """What can take a run of ``sc`` that far, among what the scene has: a sampled loop (its
+    control period against the retained modes), a spin (a constant-stiffness floating frame has no
+    geometric stiffening: past its first clamped frequency the centrifugal softening wins and the
+    deflection grows without bound), or loads beyond small deflections."""
+    why = []
+    if any(c.kind in ("gimbal_pd", "attitude_pd") and getattr(c, "sampled", False) for c in sc.controllers):
+        why.append("a sampled loop gone unstable (see the control period solver.step and the retained modes)")
+    spins = any(c.kind == "gimbal_pd" and c.command.kind == "spin_up" for c in sc.controllers) or any(
+        any(abs(float(w)) > 0 for w in (getattr(b, "angular_velocity", None) or ())) for b in sc.bodies)
+    if spins:
+        why.append("a spin past the body's first clamped frequency, where a constant-stiffness floating frame "
+                   "without geometric stiffening diverges (the Kane-Ryan-Banerjee beam above 3.80 rad/s)")
+    if not why:
+        return "the run diverged or the loads are beyond small deflections"
+    return "the run diverged: " + "; or ".join(why) + "; or the loads are beyond small deflections"
+
+
 def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: bool = False) -> list[str]:
     """Causes (sentences) that make the output table ``df`` of a run of ``sc`` unusable; empty
     when it is alive. ``system`` (sadacs.system.System) gives component sizes for the
@@ -74,9 +92,8 @@ def check_run(df, sc, system=None, rigid_df=None, label: str = "run", partial: b
                 causes.append(
                     f"{label}: {ch} reaches {mag[i]:.3g} m at t = {t[i]:.4g} s (above "
                     f"{DEFLECTION_LIMIT:g} x the {L:.3g} m size of component '{comp.name}' from "
-                    f"t = {t[first]:.4g} s): far outside the linear elastic model; the run diverged "
-                    f"(a sampled loop gone unstable: see the control period solver.step and the "
-                    f"retained modes) or the loads are beyond small deflections")
+                    f"t = {t[first]:.4g} s): far outside the linear elastic model; "
+                    + _divergence_causes(sc))
     if rigid_df is not None:
         tr = rigid_df["t"].to_numpy()
         both = [c for c in cols if c in rigid_df.columns]

@@ -182,18 +182,45 @@ def test_a_failed_reference_keeps_its_partial_table(tmp_path, capsys, monkeypatc
     assert list(part.columns) == ["t", "hinge.shoulder.angle2"] and part["t"].iloc[-1] == pytest.approx(0.3)
 
 
-def test_a_reference_outside_the_linear_elastic_model_is_said(tmp_path, capsys):
+def test_a_reference_outside_the_linear_elastic_model_fails(tmp_path, capsys):
     """``sadacs reference`` applies compare's physics check to what it writes: hub-plate pushed by
     1200 N m (60 x its load) bends its 2 m plate 0.7 m, which Exudyn integrates to the end; the
-    table is written and a warning names the sensor, the size and the time (it was a plain
-    success), while the scene's own load gives none."""
+    table is written for inspection, the error names the sensor, the size and the time, and the
+    run exits 3, as simulate's monitor makes it (it was a plain success); the scene's own load
+    passes. The cause named is one the scene has: this one has no sampled loop and no spin."""
     out = tmp_path / "ref.csv"
     assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(out), "--cache-dir", "none",
-                 "--set", "loads.0.profile.peak=1200"]) == 0
+                 "--set", "loads.0.profile.peak=1200"]) == 3
     err = capsys.readouterr().err
-    assert out.exists() and "warning:" in err and "sensor.panel.tip.disp" in err and "linear elastic" in err
+    assert out.exists() and "error:" in err and "sensor.panel.tip.disp" in err and "linear elastic" in err
+    assert "FAILED" in err and "sampled loop" not in err and "spin" not in err
     assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "ok.csv")]) == 0
-    assert "warning:" not in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "warning:" not in err and "error:" not in err
+
+
+def test_a_reference_spun_past_its_first_frequency_fails_naming_the_spin(tmp_path, capsys):
+    """The Kane-Ryan-Banerjee beam spun up to 10 rad/s: the constant-stiffness floating frame
+    diverges above the first clamped frequency (3.80 rad/s; the tip reached 105 m on the 10 m
+    beam, exit 0, blaming a sampled loop the scene does not have). Now exit 3, the spin named."""
+    out = tmp_path / "w10.csv"
+    assert main(["reference", "comparisons/scenarios/spin-up-beam.toml", "--variant", "ci", "-q", "-o", str(out),
+                 "--set", "controllers.spin.command.rate=10.0"]) == 3
+    err = capsys.readouterr().err
+    assert out.exists() and "sensor.beam.tip.disp" in err and "geometric stiffening" in err
+    assert "sampled loop" not in err
+
+
+@pytest.mark.parametrize("step, says", [("0", "positive finite"), ("-1", "positive finite"),
+                                        ("inf", "positive finite"), ("0.01", "longer than solver.step"),
+                                        ("abc", "--step")])
+def test_reference_step_option_follows_the_file_rules(tmp_path, capsys, step, says):
+    """``sadacs reference --step`` is ``reference.step`` on the command line and the file's rules
+    apply (0 was a ZeroDivisionError traceback; -1, inf and a step longer than solver.step ran
+    silently at solver.step)."""
+    assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "r.csv"), f"--step={step}"]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err and not (tmp_path / "r.csv").exists()
 
 
 def test_reference_auto_says_its_steps_and_whether_it_converged(tmp_path, capsys, monkeypatch):
@@ -209,6 +236,8 @@ def test_reference_auto_says_its_steps_and_whether_it_converged(tmp_path, capsys
     run = SimpleNamespace(result=SimulationResult(t, ["hinge.shoulder.angle2"], np.c_[t], {}, []), step=3.125e-4,
                           wall_s=1.0, counters={"auto": log, "auto_converged": True, "auto_tolerance": 1e-3})
     monkeypatch.setattr(er, "run_reference", lambda *a, **k: run)
+    import comparisons.health as health
+    monkeypatch.setattr(health, "check_run", lambda *a, **k: [])      # (the stand-in table is 4 samples long)
     assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "r.csv"),
                  "--set", 'reference.step="auto"']) == 0
     err = capsys.readouterr().err

@@ -532,7 +532,17 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
         extremes = {"sadacs": float(fast.result.to_frame()[tip].min()), "geometrically exact": float(ref_df[tip].min())}
         if refi.ffrf_df is not None:
             extremes["FFRF reference"] = float(refi.ffrf_df[tip].min())
-        lines += ["", "Minimum tip deflection (m): " + ", ".join(f"{k} {v:.4g}" for k, v in extremes.items())
+        spin = next((c.command for c in sc.controllers if c.command.kind == "spin_up"), None)
+        span = ""
+        if spin is not None:
+            from sadacs.loads import command_value
+            reached = float(command_value(spin, np.array([sc.solver.duration]))[1][0])
+            span = (f" over the run's {sc.solver.duration:g} s, spun up to W = {spin.rate:g} rad/s" if
+                    reached >= spin.rate * (1 - 1e-9) else
+                    f" over the run's {sc.solver.duration:g} s, which end before the {spin.start + spin.duration:g} s "
+                    f"spin-up does: the root reaches {reached:.3g} rad/s, not W = {spin.rate:g} rad/s (a published "
+                    f"minimum is that of the whole spin-up)")
+        lines += ["", f"Minimum tip deflection (m){span}: " + ", ".join(f"{k} {v:.4g}" for k, v in extremes.items())
                   + ". The fast solver has no Omega^2 terms at all (the 'drop all Omega^2 terms' value); the FFRF "
                   "reference keeps the centrifugal softening but has no geometric stiffening, so it diverges once "
                   "W exceeds the first clamped frequency (3.80 rad/s)."]

@@ -181,7 +181,9 @@ def refine(sc, run_at, rigid_df, early_window: float, fast_error=None, start=Non
         if h_next < hmin * (1 - 1e-9):
             converged = False
             break
-        progress(f"reference at step {h_next:.4g} s (error bar {ref_error:.3g} > target {target:.3g})")
+        # (the error bar is that of the finest step so far, which the halving is to bring down)
+        progress(f"reference at step {h_next:.4g} s (the error bar at {runs[-1].step:.4g} s is {ref_error:.3g}, "
+                 f"above the target {target:.3g})")
         runs.append(run_at(h_next))
         steps.append(h_next)
         log.append({"step": runs[-1].step, "wall_s": runs[-1].wall_s,

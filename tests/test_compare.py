@@ -211,5 +211,10 @@ def test_a_spin_up_compare_says_why_it_has_no_speedup(tmp_path):
         assert main(["compare", f"{LIB}/spin-up-beam.toml", "--variant", "ci", "--out", str(tmp_path), "--repeats",
                      "1", "-q"]) == 0
     assert "no speedup (see the report)" in buf.getvalue()
-    assert "No speedup is reported" in (tmp_path / "report.md").read_text()
+    report = (tmp_path / "report.md").read_text()
+    assert "No speedup is reported" in report
     assert not (tmp_path / "speedup.csv").exists()
+    # the ci run's 8 s end before the 15 s spin-up: its minima are not the published ones, and
+    # the report says how far the root spun (it printed them as the W = 6 case's)
+    assert "end before the 15 s spin-up does: the root reaches 3.4 rad/s, not W = 6" in report
+    assert "sampled loop" not in report             # (the scene has none to blame)

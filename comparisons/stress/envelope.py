@@ -27,12 +27,20 @@ def spin_up_grid(rates=(1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0), variant="ci", cache
     from comparisons.metrics import compare_tables
     from reference.beam_truth import spin_up_truth_for
     rows = []
+    from sadacs.loads import command_value
     for W in rates:
         sc = sadacs.load(SPIN, variant=variant, overrides=[f"controllers.spin.command.rate={W}"])
+        # the rate the run reaches: a run shorter than the spin-up (the ci variant's 8 s of 15 s)
+        # never spins at W, and its row must not read as one that does
+        cmd = next(c.command for c in sc.controllers if c.command.kind == "spin_up")
+        reached = float(command_value(cmd, np.array([sc.solver.duration]))[1][0])
+        case = f"W={W:g}" + ("" if reached >= W * (1 - 1e-9) else
+                             f" (reaches {reached:.3g} rad/s: {sc.solver.duration:g} s of the "
+                             f"{cmd.start + cmd.duration:g} s spin-up)")
         try:
             df = sadacs.run(sc, cache_dir)
         except sadacs.SimulationFailed as e:       # left the linear model: a result of the grid
-            rows.append({"grid": "spin-up", "case": f"W={W:g}", "W": W, "stopped": e.cause[:120],
+            rows.append({"grid": "spin-up", "case": case, "W": W, "reached": reached, "stopped": e.cause[:120],
                          "stopped_at": e.time})
             if progress:
                 progress(f"spin-up W={W:g}: stopped at t = {e.time:.3g} s ({e.where})")
@@ -45,7 +53,7 @@ def spin_up_grid(rates=(1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0), variant="ci", cache
         err = {r["column"]: r for r in compare_tables(df, t2, 0.5, columns=cols, rigid_df=rigid_df)}
         bar = {r["column"]: r["flex_nrms"] / 3.0 for r in compare_tables(t1, t2, 0.5, columns=cols, rigid_df=rigid_df)}
         col = "sensor.beam.tip.disp.y"
-        row = {"grid": "spin-up", "case": f"W={W:g}", "W": W, **env, "flex_nrms": err[col]["flex_nrms"],
+        row = {"grid": "spin-up", "case": case, "W": W, "reached": reached, **env, "flex_nrms": err[col]["flex_nrms"],
                "column": col, "truth_error": bar[col], "warned": bool(df.attrs.get("warnings"))}
         rows.append(row)
         if progress:

@@ -31,7 +31,7 @@ import numba as nb
 import numpy as np
 
 from .components import transport
-from .gimbal import Qi_matrix, check_regular, euler_and_Pi, euler_matrix
+from .gimbal import check_regular, euler_and_Pi, euler_matrix
 from .system import System
 
 
@@ -285,8 +285,9 @@ class _Static:
     of every body's M and K scatter into constant parts ``M0``, ``K0`` (with the springs in
     ``K0s``); a mode update adds only the coupling blocks through the dependent coordinates."""
     __slots__ = ("offsets", "theta_index", "nx", "M0", "K0", "K0s", "blocks", "T_port", "T_in", "T_coord",
-                 "free", "theta_J", "T_rigid_in", "port_plan", "free_cols", "root_motion", "eye_free",
-                 "csr_plan")
+                 "free", "theta_J", "T_rigid_in", "port_plan",
+                 "csr_plan", "J_full", "rb_order", "rb_hinge_of", "rb_p_body", "rb_T_port", "rb_T_in",
+                 "rb_n_free", "rb_free_col", "rb_TC", "rb_body_of_row")
 
     def __init__(self, system: System):
         self.offsets, self.theta_index, self.nx = layout(system)
@@ -308,7 +309,7 @@ class _Static:
             for a in np.flatnonzero(hd.free):
                 i = self.theta_index[hd.free_index[a]]
                 self.K0s[i, i] += hd.stiffness[a]
-        # rigid motions (rigid_body_motions, rigid_basis): the transports of the hinges' port and
+        # rigid motions (_rigid_basis_into): the transports of the hinges' port and
         # inboard points, and each body's independent coordinates of a unit rigid motion
         self.T_port = [transport(system.comps[hd.p_body].interface_points[hd.port]) for hd in system.hinges]
         self.T_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard]) for hd in system.hinges]
@@ -317,17 +318,31 @@ class _Static:
         # per hinge: its free axes, their flexible angles' positions in x, and (rigid q body)
         # the transport of the inboard interface motion to the component origin
         self.free = [np.flatnonzero(hd.free) for hd in system.hinges]
-        # the columns of the free axes' rotations in a rigid-motion block (consecutive: a slice, a
-        # view rather than a gather), the root's unit motions
-        self.free_cols = [_as_slice(6 + hd.free_index[f]) for hd, f in zip(system.hinges, self.free)]
-        self.root_motion = np.zeros((6, 6 + system.n_free))
-        self.root_motion[:, :6] = np.eye(6)
-        self.eye_free = np.eye(system.n_free)
         self.theta_J = [self.theta_index[hd.free_index[f]] for hd, f in zip(system.hinges, self.free)]
         self.T_rigid_in = [transport(-system.comps[hd.q_body].interface_points[hd.inboard])
                            if system.comps[hd.q_body].rigid else None for hd in system.hinges]
         self.port_plan = [None] * len(system.hinges)       # per hinge, at the first merge (_port_plan)
+        self.J_full = [None] * len(system.hinges)          # per hinge, V's columns (the same at every merge)
         self.csr_plan = None                                # the body maps' CSR layout (_csr_plan)
+        # the same as arrays for the compiled rigid basis (_rigid_basis_into): the tree, the
+        # transports stacked per hinge, each free axis' column, and per merged coordinate the body
+        # whose unit rigid motions give its row (-1: a flexible gimbal angle)
+        nh = len(system.hinges)
+        self.rb_order = np.asarray(system.order, np.int64)
+        self.rb_hinge_of = np.asarray(system.hinge_of, np.int64)
+        self.rb_p_body = np.asarray([hd.p_body for hd in system.hinges], np.int64).reshape(nh)
+        self.rb_T_port = np.array(self.T_port, float).reshape(nh, 6, 6)
+        self.rb_T_in = np.array(self.T_in, float).reshape(nh, 6, 6)
+        self.rb_n_free = np.asarray([len(f) for f in self.free], np.int64).reshape(nh)
+        self.rb_free_col = np.zeros((nh, 3), np.int64)
+        for h, (hd, f) in enumerate(zip(system.hinges, self.free)):
+            self.rb_free_col[h, :len(f)] = 6 + hd.free_index[f]
+        self.rb_TC = np.zeros((nx, 6))
+        self.rb_body_of_row = np.full(nx, -1, np.int64)
+        for b in system.order:
+            start, I, _ = self.offsets[b]
+            self.rb_TC[start:start + len(I)] = self.T_coord[b]
+            self.rb_body_of_row[start:start + len(I)] = b
 
 
 def _static(system: System) -> _Static:
@@ -376,14 +391,6 @@ def _add_coupling(out, start, n_indep, J, V, A_ID, A_DD) -> None:
             out[J[a], J[c]] += t
 
 
-def _as_slice(idx: np.ndarray):
-    """``idx`` as a slice if its entries are consecutive, else as it is."""
-    idx = np.asarray(idx, int)
-    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
-        return slice(int(idx[0]), int(idx[0]) + len(idx))
-    return idx
-
-
 def merge(system: System, angles: np.ndarray | None = None, springs: bool = False,
           check: bool = True) -> Merged:
     """Merge all bodies at gimbal ``angles`` (n_hinges, 3) rad (default: initial angles).
@@ -395,9 +402,10 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
     st = _static(system)
     offsets, theta_index, nx = st.offsets, st.theta_index, st.nx
     L = [None] * system.n_bodies
-    C_qp = [None] * len(system.hinges)
-    Qi = [None] * len(system.hinges)
-    G = [None] * len(system.hinges)           # the free axes' rotations in the q frame
+    nh = len(system.hinges)
+    C_qp = [None] * nh
+    Cs = np.zeros((nh, 3, 3))                 # the hinges' R_{q <- p}, stacked
+    Gs = np.zeros((nh, 3, 3))                 # the free axes' rotations in the q frame, q_triad Qi[:, free]
     none = np.zeros(0, dtype=int)
     for b in system.order:
         comp = system.comps[b]
@@ -411,11 +419,14 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         free = st.free[h]
         if check and len(free) > 1:                           # (one free axis cannot lock)
             check_regular(hd.name, hd.sequence, angles[h], hd.free, Pi=Pi)
-        C = hinge_rotation(system, h, angles[h], E)           # R_{q <- p}
+        C = Cs[h]
+        C[:] = hinge_rotation(system, h, angles[h], E)        # R_{q <- p}
         C_qp[h] = C
         if st.port_plan[h] is None:
             st.port_plan[h] = _port_plan(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
         J, W = _port_motion(st.port_plan[h], L[hd.p_body])
+        if st.J_full[h] is None:
+            st.J_full[h] = np.concatenate([J, st.theta_J[h]]) if len(free) else J
         # V = [blockdiag(C, C) W, G]: the p port motion in the q frame, then the free axes'
         # rotations G = [0; q_triad Qi[:, free]]
         nw = W.shape[1]
@@ -423,10 +434,10 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
         np.matmul(C, W[:3], out=V[:3, :nw])
         np.matmul(C, W[3:], out=V[3:, :nw])
         if len(free):
-            Qi[h] = E.T @ Pi                                  # eq 9
-            G[h] = hd.q_triad @ Qi[h][:, free]
-            V[3:, nw:] = G[h]
-            J = np.concatenate([J, st.theta_J[h]])
+            g = Gs[h, :, :len(free)]
+            g[:] = hd.q_triad @ (E.T @ Pi)[:, free]          # eq 9: Qi = E^T Pi
+            V[3:, nw:] = g
+        J = st.J_full[h]
         if comp.rigid:
             # z_b (motion at the component origin) = transport(point)^-1 @ interface motion
             V = st.T_rigid_in[h] @ V
@@ -444,39 +455,68 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             _add_coupling(K, Lb.start, len(Lb.indep), Lb.J, Lb.V, *blocks[1])
     M = 0.5 * (M + M.T)
     K = 0.5 * (K + K.T)
-    R = rigid_basis(system, offsets, theta_index, nx, angles, C_qp, Qi, G)
+    R = np.zeros((nx, 6 + system.n_free))
+    _rigid_basis_into(st.rb_order, st.rb_hinge_of, st.rb_p_body, st.rb_T_port, st.rb_T_in, Cs, Gs, st.rb_n_free,
+                      st.rb_free_col, st.rb_TC, st.rb_body_of_row, theta_index,
+                      np.empty((system.n_bodies, 6, 6 + system.n_free)), R)
     if st.csr_plan is None:
         st.csr_plan = _csr_plan(L)
     return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs, st.csr_plan)
 
 
-def rigid_body_motions(system: System, angles: np.ndarray, C_qp=None, Qi=None, G=None) -> list[np.ndarray]:
-    """Linearised rigid motion of each body: (6, 6 + n_free) per body, [u, theta] at its
-    component origin in its component frame, for unit root motions (6, at the root origin in
-    the root frame) and unit rotations of each free gimbal axis. ``C_qp``, ``Qi``: the hinges'
-    rotations and Qi matrices at ``angles`` if the caller has them; ``G``: the free axes'
-    rotations in the q frame, ``q_triad @ Qi[:, free]`` per hinge (the merge's)."""
-    st = _static(system)
-    nr = 6 + system.n_free
-    mot = [None] * system.n_bodies
-    mot[system.order[0]] = st.root_motion.copy()
-    for b in system.order[1:]:
-        h = system.hinge_of[b]
-        hd = system.hinges[h]
-        C = hinge_rotation(system, h, angles[h]) if C_qp is None else C_qp[h]
-        m_p = st.T_port[h] @ mot[hd.p_body]                # the p body's port motion
-        m_q = np.empty((6, nr))                             # in the q frame
-        np.matmul(C, m_p[:3], out=m_q[:3])
-        np.matmul(C, m_p[3:], out=m_q[3:])
-        free = st.free[h]
-        if len(free):
-            if G is None or G[h] is None:
-                Q = Qi_matrix(hd.axes, angles[h]) if Qi is None or Qi[h] is None else Qi[h]
-                m_q[3:, st.free_cols[h]] += hd.q_triad @ Q[:, free]
-            else:
-                m_q[3:, st.free_cols[h]] += G[h]
-        mot[b] = st.T_in[h] @ m_q
-    return mot
+@nb.njit(cache=True)
+def _mul6(A, B, out):
+    """out = A @ B for A (6, 6), B (6, n)."""
+    for i in range(6):
+        for c in range(B.shape[1]):
+            t = 0.0
+            for k in range(6):
+                t += A[i, k] * B[k, c]
+            out[i, c] = t
+
+
+@nb.njit(cache=True)
+def _rigid_basis_into(order, hinge_of, p_body, T_port, T_in, C, G, n_free, free_col, TC, body_of_row,
+                      theta_index, mot, R):
+    """R (nx, 6 + n_free): the linearised rigid motions in merged coordinates, for unit root
+    motions (6, at the root origin in the root frame) and unit rotations of each free gimbal
+    axis. Each body's rigid motion ``mot[b]`` (6, 6 + n_free), [u, theta] at its component
+    origin in its component frame, follows from its parent's down the tree: the parent's port
+    motion (``T_port``), in the q frame (``C`` = R_{q <- p}, on u and theta alike), plus the
+    hinge's free axes' unit rotations (``G`` = q_triad Qi[:, free], at columns ``free_col``), moved
+    to the origin (``T_in``); a body's independent coordinates are ``TC @ mot[b]`` (the rows of
+    ``body_of_row``) and each flexible gimbal angle is its own free axis. (Compiled: as numpy
+    products over the bodies this was a third of a merge.)"""
+    nr = R.shape[1]
+    root = order[0]
+    for i in range(6):
+        for c in range(nr):
+            mot[root, i, c] = 1.0 if c == i else 0.0
+    m_p = np.empty((6, nr))
+    m_q = np.empty((6, nr))
+    for k in range(1, len(order)):
+        b = order[k]
+        h = hinge_of[b]
+        _mul6(T_port[h], mot[p_body[h]], m_p)              # the p body's port motion
+        for blk in range(2):                                # in the q frame
+            for i in range(3):
+                for c in range(nr):
+                    m_q[3 * blk + i, c] = (C[h, i, 0] * m_p[3 * blk, c] + C[h, i, 1] * m_p[3 * blk + 1, c]
+                                           + C[h, i, 2] * m_p[3 * blk + 2, c])
+        for j in range(n_free[h]):
+            for i in range(3):
+                m_q[3 + i, free_col[h, j]] += G[h, i, j]
+        _mul6(T_in[h], m_q, mot[b])
+    for row in range(R.shape[0]):
+        b = body_of_row[row]
+        if b >= 0:
+            for c in range(nr):
+                t = 0.0
+                for k in range(6):
+                    t += TC[row, k] * mot[b, k, c]
+                R[row, c] = t
+    for i in range(len(theta_index)):
+        R[theta_index[i], 6 + i] = 1.0
 
 
 def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
@@ -490,14 +530,3 @@ def body_coordinates_of_rigid_motion(comp, motion: np.ndarray) -> np.ndarray:
     return z
 
 
-def rigid_basis(system: System, offsets, theta_index, nx, angles, C_qp=None, Qi=None, G=None) -> np.ndarray:
-    """(nx, 6 + n_free) linearised rigid modes in merged coordinates."""
-    nr = 6 + system.n_free
-    R = np.zeros((nx, nr))
-    mot = rigid_body_motions(system, angles, C_qp, Qi, G)
-    T = _static(system).T_coord
-    for b in system.order:
-        start, indep, _ = offsets[b]
-        R[start:start + len(indep)] = T[b] @ mot[b]
-    R[theta_index, 6:] = _static(system).eye_free
-    return R

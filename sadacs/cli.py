@@ -20,7 +20,9 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="scenario TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one key of the file (TOML value); repeatable")
-    p.add_argument("--variant", default=None, help="apply a variant shipped in the file, e.g. 'ci'")
+    # collected, so that a repeated --variant is refused (run: _one_variant), not the last one kept
+    p.add_argument("--variant", action="append", default=None,
+                   help="apply a variant shipped in the file, e.g. 'ci' (one)")
     p.add_argument("--cache-dir", default=None,
                    help="cache root: reductions, reference results, beam truths (default $SADACS_CACHE_DIR or ~/.cache/sadacs); 'none' disables")
 
@@ -33,24 +35,47 @@ def cache_arg(args):
     return False if args.cache_dir.lower() == "none" else Path(args.cache_dir)
 
 
-def _parse_angles(system, items: list[str]) -> np.ndarray:
-    angles = system.initial_angles()
+def count_option(value: int, flag: str) -> int:
+    """A count option (``--repeats``, ``--workers``...) checked before any work: at least 1
+    (ValueError, exit code 2); 0 and negative counts were silently taken as 1."""
+    if value < 1:
+        raise ValueError(f"{flag} {value}: must be a positive integer (at least 1)")
+    return value
+
+
+def _parse_angles(sc, items: list[str]) -> np.ndarray:
+    """The initial angles with ``--angles HINGE=a1,a2,a3`` applied: (n_hinges, 3) rad. Checked
+    before the system is built, as the file's own angles are (ValueError, exit code 2): a hinge
+    of the scenario given once, three finite numbers, none beyond 2 pi (radians; the hint of
+    :func:`sadacs.scenario._radians`)."""
+    from .scenario import _radians
+
+    angles = np.array([h.angles for h in sc.hinges], float).reshape(-1, 3)
+    names = [h.name for h in sc.hinges]
+    seen = set()
     for item in items:
         if "=" not in item:
-            raise SystemExit(f"--angles {item!r}: expected HINGE=a1,a2,a3 (rad)")
+            raise ValueError(f"--angles {item!r}: expected HINGE=a1,a2,a3 (rad)")
         name, vals = item.split("=", 1)
-        try:
-            h = system.hinge_index(name)
-        except StopIteration:
-            raise SystemExit(f"--angles: unknown hinge {name!r} "
-                             f"(hinges: {[x.name for x in system.hinges]})") from None
+        if name not in names:
+            raise ValueError(f"--angles {item!r}: unknown hinge {name!r} (hinges: {names})")
+        if name in seen:
+            raise ValueError(f"--angles {item!r}: hinge {name!r} given twice")
+        seen.add(name)
         try:
             v = [float(x) for x in vals.split(",")]
         except ValueError:
-            raise SystemExit(f"--angles {item!r}: angles must be numbers (rad)") from None
+            raise ValueError(f"--angles {item!r}: angles must be numbers (rad)") from None
         if len(v) != 3:
-            raise SystemExit(f"--angles {item!r}: give three angles a1,a2,a3 (rad)")
-        angles[h] = v
+            raise ValueError(f"--angles {item!r}: give three angles a1,a2,a3 (rad), got {len(v)}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"--angles {item!r}: angles must be finite numbers (rad)")
+        for k, a in enumerate(v):
+            try:
+                _radians(a, f"angle {k + 1}")     # "angle 3 = 90 is beyond 2 pi ... did you mean 1.5708?"
+            except ValueError as e:
+                raise ValueError(f"--angles {item!r}: {e}") from None
+        angles[names.index(name)] = v
     return angles
 
 
@@ -62,6 +87,7 @@ def cmd_modes(args) -> int:
     from .system import build_system
 
     sc = load_scenario(args.file, args.overrides, args.variant)
+    angles = _parse_angles(sc, args.angles)
     plot_dir = Path(args.plot) if args.plot else None
     if plot_dir is not None and plot_dir.exists() and not plot_dir.is_dir():
         raise ValueError(f"--plot {plot_dir}: exists and is not a directory")
@@ -87,7 +113,6 @@ def cmd_modes(args) -> int:
             # kept modes carry (solver.inertial_loads acts through them; None: rigid or delivered)
             "spin_load_coverage": None if c.accel_static is None else
             [inertial_coverage(c, spin_field(e)) for e in np.eye(3)]}
-    angles = _parse_angles(system, args.angles)
     merged = merge(system, angles, springs=True)
     m = system_modes(merged, system, cutoff_hz=sc.solver.cutoff_hz, count=sc.solver.retained_modes)
     sp = system_participation(merged, system, m)
@@ -315,6 +340,8 @@ def cmd_sweep(args) -> int:
 
     from .sweep import Sweep, default_journal, parse_vary
 
+    count_option(args.workers, "--workers")
+
     def say(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
@@ -367,17 +394,11 @@ def cmd_sweep(args) -> int:
                 # an output next to a journal is a partial table of this sweep: resuming rewrites it
                 resuming = journal is not None and journal.exists() and Path(args.output).exists()
                 checked_output(args.output, (".csv", ".parquet"), args.file, args.force or resuming)
-            s = Sweep(args.file, vary, args.overrides, args.variant, journal=journal, force=args.force, log=say)
-            if s.foreign:
-                # this sweep would overwrite the output and delete the journal once complete: the
-                # other sweep's finished points would be lost with it
-                n, jp = s.foreign, s.journal.path
-                s.close()
-                s = None
-                raise ValueError(f"journal {jp} holds {n} finished point(s) of another sweep (another --vary "
-                                 f"or --set), which this one would discard when it completes: rerun that "
-                                 f"sweep's command to finish it, give this one another -o or --journal, or "
-                                 f"pass --force to discard them")
+            # a journal holding points of another sweep is refused (before the resume message):
+            # this one would overwrite the output and delete the journal once complete, and the
+            # other sweep's finished points with it
+            s = Sweep(args.file, vary, args.overrides, args.variant, journal=journal, force=args.force, log=say,
+                      keep_foreign=False)
         except KeyboardInterrupt:
             say("sweep: interrupted before any point ran")
             return 130
@@ -456,6 +477,7 @@ def run(ap, argv=None) -> int:
     args = ap.parse_args(argv)
     _progress_log(not getattr(args, "quiet", False))
     try:
+        _one_variant(args)
         return args.func(args)
     except KeyboardInterrupt:       # Ctrl-C in a command without its own handling: no traceback
         print(f"{getattr(args, 'command', None) or 'sadacs'}: interrupted (outputs are written whole or not at all; "
@@ -473,6 +495,18 @@ def run(ap, argv=None) -> int:
             raise
         print(f"error: {e}", file=sys.stderr)
         return 3
+
+
+def _one_variant(args) -> None:
+    """``--variant`` (collected by :func:`add_common`) as one name or None; given more than once
+    it is refused (ValueError, exit code 2): the last one was silently kept."""
+    given = getattr(args, "variant", None)
+    if not isinstance(given, list):
+        return
+    if len(given) > 1:
+        raise ValueError(f"--variant given {len(given)} times ({', '.join(map(repr, given))}): "
+                         f"give one (a run applies one variant; add --set KEY=VALUE for more)")
+    args.variant = given[0]
 
 
 def _progress_log(on: bool) -> None:

@@ -35,7 +35,8 @@ returns the table of every point in the original point order. A point recorded a
 (``status = "failed: ..."``: the run left its physics) is a result, kept, not rerun; pass
 ``force`` (``--force``) to run everything again. Journal lines of points that are not in this
 sweep (another ``--vary`` or ``--set``) are ignored by :class:`Sweep`, with a message (it
-counts them: ``foreign``); the command line refuses such a journal unless ``--force`` (completing
+counts them: ``foreign``); the command line refuses such a journal (``keep_foreign=False``,
+before any resume message) unless ``--force`` (completing
 this sweep would delete the journal with them). A sweep that adds values to a ``--vary`` has
 none: it resumes. A journal made from other
 content of the scenario file, another variant or other content of a file the scenario reads is
@@ -384,10 +385,12 @@ class Journal:
 class Sweep:
     """A planned sweep: every point validated and identified (digest), the journal (if any)
     opened and its finished points taken. :meth:`run` runs the rest; :meth:`table` is the
-    table of the finished points in point order, at any time (also after an interruption)."""
+    table of the finished points in point order, at any time (also after an interruption).
+    ``keep_foreign=False``: a journal holding points of another sweep is refused
+    (:class:`JournalMismatch`) instead of its points ignored with a message."""
 
     def __init__(self, path, vary, overrides=(), variant=None, journal=None, force: bool = False,
-                 log=None):
+                 log=None, keep_foreign: bool = True):
         self.path, self.vary, self.variant = path, vary, variant
         self.overrides = list(overrides)
         self.log = log or (lambda msg: None)
@@ -427,6 +430,15 @@ class Sweep:
             self.resumed = len(self.rows)
             foreign = sum(1 for d in self.journal.entries if d not in mine)
             self.foreign = foreign
+            if foreign and not keep_foreign:
+                # refused before anything is said about resuming (the CLI: completing this sweep
+                # would delete the journal, and the other sweep's points with it)
+                jp = self.journal.path
+                self.close()
+                raise JournalMismatch(f"journal {jp} holds {foreign} finished point(s) of another sweep (another "
+                                      f"--vary, fewer --vary values or another --set), which this one would "
+                                      f"discard when it completes: rerun that sweep's command to finish it, give "
+                                      f"this one another -o or --journal, or pass --force to discard them")
             if foreign:
                 self.log(f"sweep: journal {self.journal.path}: ignored {foreign} point(s) that are not in "
                          f"this sweep (another --vary or --set)")
@@ -468,13 +480,19 @@ class Sweep:
             self._prev_handler(signum, frame)
 
     def table(self):
-        """The finished points, in point order: the varied values (as given), then the row."""
+        """The finished points, in point order: the varied values, then the row. A key whose
+        values are all numbers gets them as numbers (a numeric Parquet column, not '1.0'
+        strings); any other key its values' TOML text, as given."""
         import pandas as pd
         table = []
         nk = len(self.keys)
+        numeric = [all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
+                   for _, vals in self.vary]
+        combos = list(itertools.product(*[v for _, v in self.vary]))       # the order of _points
         for i in sorted(self.rows):
             ov = self.points[i]
-            vals = {k: o.split("=", 1)[1] for k, o in zip(self.keys, ov[len(ov) - nk:])}
+            vals = {k: combos[i][j] if numeric[j] else o.split("=", 1)[1]
+                    for j, (k, o) in enumerate(zip(self.keys, ov[len(ov) - nk:]))}
             table.append({**vals, **self.rows[i]})
         return pd.DataFrame(table)
 

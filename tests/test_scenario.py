@@ -489,3 +489,58 @@ def test_cli_exit_code_2_without_traceback(tmp_path, capsys, case):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: {path}: ") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("angles, needle", [
+    ("nohinge=0,0,0.1", "unknown hinge 'nohinge' (hinges: ['shoulder'])"),
+    ("shoulder=0,0", "give three angles a1,a2,a3 (rad), got 2"),
+    ("shoulder=a,b,c", "angles must be numbers (rad)"),
+    ("shoulder=0,nan,0", "angles must be finite numbers"),
+    # the check of the file's own angles (hinges.N.angles = [0, 0, 90] is refused so)
+    ("shoulder=0,0,90", "angle 3 = 90 is beyond 2 pi in magnitude: angles are in radians; did you mean 1.5708?"),
+], ids=["unknown-hinge", "two-angles", "not-numbers", "nan", "degrees"])
+def test_cli_modes_refuses_bad_angles_with_the_file_and_the_option(capsys, angles, needle):
+    """``modes --angles`` refusals exit 2 naming the file and the option, before the system is
+    built (they exited 1 without the file, and 90 was taken as 90 rad)."""
+    from sadacs.cli import main
+    assert main(["modes", str(HUB_PLATE), "--variant", "ci", "--angles", angles]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {HUB_PLATE}: --angles '{angles}': ") and needle in err, err
+    assert "Traceback" not in err
+
+
+SPIN_UP = LIB / "spin-up-beam.toml"
+
+
+@pytest.mark.parametrize("command", ["modes", "simulate", "linearize", "sweep", "reference", "compare", "bench"])
+def test_cli_refuses_a_repeated_variant(tmp_path, capsys, command):
+    """``--variant ci --variant w4`` is refused (exit 2) by every command that takes it: the last
+    one was silently kept. It is refused before the file is read: the unknown key set behind it
+    is never reached."""
+    from comparisons.cli import main
+    extra = {"simulate": ["-q", "-o", str(tmp_path / "v.csv")], "reference": ["-q", "-o", str(tmp_path / "r.csv")],
+             "sweep": ["-q", "--vary", "solver.cutoff_hz=[10.0]", "-o", str(tmp_path / "s.csv")],
+             "compare": ["-q", "--out", str(tmp_path / "cmp")], "bench": ["-q", "--out", str(tmp_path / "bench"), "--quick"]}
+    argv = [command, str(SPIN_UP), "--variant", "ci", "--variant", "w4", "--set", "solver.stepp=1"]
+    assert main(argv + extra.get(command, [])) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {SPIN_UP}: --variant given 2 times ('ci', 'w4'): give one"), err
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command, option, value", [
+    ("compare", "--repeats", "0"), ("compare", "--repeats", "-2"),
+    ("bench", "--repeats", "0"), ("bench", "--ref-repeats", "-1"),
+    ("sweep", "--workers", "0"), ("sweep", "--workers", "-3"),
+])
+def test_cli_refuses_counts_below_one(tmp_path, capsys, command, option, value):
+    """Every count option (repeats, workers) is refused below 1 (exit 2), before the file is
+    read: 0 and -2 repeats were taken as 1, 0 workers as a sequential sweep."""
+    from comparisons.cli import main
+    extra = {"sweep": ["--vary", "solver.cutoff_hz=[10.0]", "-o", str(tmp_path / "s.csv")],
+             "compare": ["--out", str(tmp_path / "cmp")], "bench": ["--out", str(tmp_path / "bench"), "--quick"]}
+    argv = [command, str(HUB_PLATE), "--variant", "ci", "--set", "solver.stepp=1", "-q", f"{option}={value}"]
+    assert main(argv + extra[command]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {HUB_PLATE}: {option} {value}: must be a positive integer"), err
+    assert not any(tmp_path.iterdir())

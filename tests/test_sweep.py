@@ -239,6 +239,46 @@ def test_the_cli_refuses_a_journal_holding_another_sweeps_points_unless_force(tm
     assert main(argv + ["--force"]) == 0 and len(pd.read_csv(out)) == 2
 
 
+def test_a_journal_of_more_values_is_refused_before_any_resume_message(tmp_path, capsys):
+    """A sweep with fewer --vary values than its journal holds is refused (exit 2) without first
+    saying it resumes ("resuming ... running the other 0", then the refusal)."""
+    from sadacs.cli import main
+    journal = tmp_path / "j.jsonl"
+    sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[10.0, 20.0]"]), FAST, "ci", progress=False, journal=journal)
+    out = tmp_path / "o.csv"
+    argv = ["sweep", str(HUB_PLATE), "--variant", "ci", "--set", FAST[0], "--vary", "loads.0.profile.peak=[10.0]",
+            "-o", str(out), "--journal", str(journal), "-q"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {HUB_PLATE}: journal {journal} holds 1 finished point(s) of another sweep"), err
+    assert "resuming" not in err and "ignored" not in err
+    assert not out.exists() and len(_points_in(journal)) == 2
+    msgs = []
+    with pytest.raises(JournalMismatch, match="holds 1 finished point"):
+        Sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[10.0]"]), FAST, "ci", journal=journal, log=msgs.append,
+              keep_foreign=False)
+    assert msgs == []
+    s = Sweep(HUB_PLATE, parse_vary(["loads.0.profile.peak=[10.0]"]), FAST, "ci", journal=journal)   # unlocked
+    s.close()
+
+
+def test_numeric_varied_values_are_stored_as_numbers(tmp_path):
+    """A varied key whose values are all numbers is a numeric column (Parquet held the strings
+    '10', '20.5'), in Parquet and CSV alike; other keys keep their TOML text."""
+    from sadacs.cli import main
+    tables = {}
+    for suffix in (".parquet", ".csv"):
+        out = tmp_path / f"o{suffix}"
+        assert main(["sweep", str(HUB_PLATE), "--variant", "ci", "--set", FAST[0], "-q",
+                     "--vary", "loads.0.profile.peak=[10, 20.5]", "--vary", 'solver.damping_model=["system"]',
+                     "-o", str(out)]) == 0
+        tables[suffix] = pd.read_parquet(out) if suffix == ".parquet" else pd.read_csv(out)
+    for df in tables.values():
+        col = df["loads.0.profile.peak"]
+        assert pd.api.types.is_float_dtype(col) and col.tolist() == [10.0, 20.5]
+    assert tables[".parquet"]["solver.damping_model"].tolist() == ['"system"'] * 2
+
+
 def test_resume_keeps_failed_points_ignores_foreign_ones_and_drops_a_torn_line(tmp_path, capsys):
     journal = tmp_path / "j.jsonl"
     msgs = []
@@ -264,7 +304,7 @@ def test_resume_keeps_failed_points_ignores_foreign_ones_and_drops_a_torn_line(t
         bar = capsys.readouterr().err
         assert "1/2" in bar and "0/2" not in bar
         t = s.table()
-        assert t["loads.0.profile.peak"].tolist() == ["1000000000.0", "30.0"]
+        assert t["loads.0.profile.peak"].tolist() == [1e9, 30.0]
         assert t["status"].iloc[0].startswith("failed:") and t["status"].iloc[1] == "ok"
     finally:
         s.close()

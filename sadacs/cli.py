@@ -43,6 +43,26 @@ def count_option(value: int, flag: str) -> int:
     return value
 
 
+def at_rest_notes(sc) -> list[str]:
+    """Notes for ``modes`` and ``linearize``, which are about rest at the initial configuration:
+    a scene that starts spinning (a body's initial angular velocity) or is spun up by a command
+    gets frequencies without the spin's effect, which the method leaves out (no geometric
+    stiffening nor centrifugal softening: a cantilever spun flapwise at gamma = Omega
+    sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening, 3.516 here whatever gamma;
+    an acceptance trial found no word of it)."""
+    w = max((float(np.linalg.norm(b.angular_velocity)) for b in sc.bodies if b.angular_velocity is not None),
+            default=0.0)
+    spin = [c for c in sc.controllers if c.command.kind == "spin_up"]
+    if w <= 0 and not spin:
+        return []
+    what = (f"an initial spin of {w:.4g} rad/s" if w > 0 else "") + (" and " if w > 0 and spin else "") + (
+        f"a spin-up to {max(c.command.rate for c in spin):g} rad/s" if spin else "")
+    return [f"{what}: these frequencies are those at rest, without the spin's effect on the stiffness "
+            f"(the method has no geometric stiffening nor centrifugal softening; a cantilever spun flapwise "
+            f"at gamma = Omega sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening against 3.516 at "
+            f"rest, and these give 3.516 at every spin)"]
+
+
 def _parse_angles(sc, items: list[str]) -> np.ndarray:
     """The initial angles with ``--angles HINGE=a1,a2,a3`` applied: (n_hinges, 3) rad. Checked
     before the system is built, as the file's own angles are (ValueError, exit code 2): a hinge
@@ -141,6 +161,9 @@ def cmd_modes(args) -> int:
         from .modes import plot_system_modes
         files = plot_system_modes(system, merged, m, plot_dir)
         out["plots"] = [str(f) for f in files]
+    out["notes"] = at_rest_notes(sc)
+    for n in out["notes"]:
+        print(f"note: {sc.name}: {n}", file=sys.stderr)
     if args.json:
         print(json.dumps(out))
     else:
@@ -290,6 +313,9 @@ def cmd_linearize(args) -> int:
     sim = Simulator(sc, cache_arg(args))
     lm = linearize(sim)
     out = linearize_json(sim, lm)
+    out["notes"] = at_rest_notes(sc)
+    for n in out["notes"]:
+        print(f"note: {sc.name}: {n}", file=sys.stderr)
     if args.json:
         print(json.dumps(out))
     else:

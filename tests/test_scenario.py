@@ -512,6 +512,23 @@ def test_cli_modes_refuses_bad_angles_with_the_file_and_the_option(capsys, angle
 SPIN_UP = LIB / "spin-up-beam.toml"
 
 
+@pytest.mark.parametrize("command", ["modes", "linearize"])
+def test_modes_and_linearize_say_they_leave_a_spin_out(capsys, command):
+    """``modes`` and ``linearize`` are about rest: a scene that starts spinning (or is spun up)
+    gets a note saying the spin's effect on the stiffness is not in them (the rotating
+    cantilever's lambda_1 at gamma = 6 is 7.36 with stiffening, 3.516 from them, without a
+    word), in the text and in ``--json``'s ``notes``; a scene at rest gets none."""
+    import json
+    from sadacs.cli import main
+    spun = ["--set", "bodies.hub.angular_velocity=[0.0, 0.0, 0.5]"]
+    for extra, noted in (([], False), (spun, True)):
+        assert main([command, str(HUB_PLATE), "--variant", "ci", "--json"] + extra) == 0
+        out = capsys.readouterr()
+        notes = json.loads(out.out)["notes"]
+        assert bool(notes) == noted and (("note: hub-plate: an initial spin of 0.5 rad/s" in out.err) == noted)
+        assert all("geometric stiffening" in n for n in notes)
+
+
 @pytest.mark.parametrize("command", ["modes", "simulate", "linearize", "sweep", "reference", "compare", "bench"])
 def test_cli_refuses_a_repeated_variant(tmp_path, capsys, command):
     """``--variant ci --variant w4`` is refused (exit 2) by every command that takes it: the last

@@ -343,29 +343,29 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     """The two projections of :func:`map_state` in one compiled call (its docstring states them):
     the displacement ``eta_n`` in the stiffness inner product, the velocity ``v_n`` in the mass
     one, their remainders ``dz_x``, ``dz_v`` in the bodies' coordinates, and ``norms`` = the
-    mass-weighted squares [before_x, remainder_x, before_v, remainder_v]; ``energies`` = the
+    mass-weighted squares [projected_x, remainder_x, projected_v, remainder_v]; ``energies`` = the
     modal energies before and after, of the whole motion and (``about_eq``) of the motion about
     the quasi-static motions (``eq_old``, ``eq_new`` and their rates ``vd_old``, ``vd_new``;
-    ``w2o``, ``w2n``: the squared frequencies). The body maps
+    ``w2o``, ``w2n``: the squared frequencies). The squares are of what is projected and of what
+    of it the new modes do not hold. The body maps
     ``L`` (old, new) and the bodies' ``Kb``, ``Mb`` in CSR (indptr, indices, data): a few dozen
     small products, whose calls from Python were most of an update's carry."""
     nz = len(Lo_p) - 1
     nx = So.shape[0]
     x = np.zeros(nx)
     y = np.zeros(nx)
-    before = np.zeros(nz)
+    before = np.zeros(nz)          # the whole displacement (the total carry)
     z = np.zeros(nz)
     w = np.zeros(nz)
     # displacement: what is projected (the deviation from the old equilibrium, or the total)
-    _mv(So, eta, x, 1.0)
-    if quasi:
-        _mv(Xo, u, x, 1.0)
-    _spmv(Lo_p, Lo_i, Lo_d, x, before, 1.0)
     if about_eq:
-        x[:] = 0.0
         _mv(So, eta - eq_old, x, 1.0)
         _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
     else:
+        _mv(So, eta, x, 1.0)
+        if quasi:
+            _mv(Xo, u, x, 1.0)
+        _spmv(Lo_p, Lo_i, Lo_d, x, before, 1.0)
         z[:] = before
         if quasi:
             x[:] = 0.0
@@ -383,29 +383,20 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     if about_eq:
         eta_n += eq_new
     w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, before, w, 1.0)
-    norms[0] = before @ w
+    _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
+    norms[0] = z @ w
     w[:] = 0.0
     _spmv(Mb_p, Mb_i, Mb_d, dz_x, w, 1.0)
     norms[1] = dz_x @ w
-    # velocity, in the mass inner product: the whole (``before``), and what is projected (its
-    # deviation from the old quasi-static velocity, or the whole)
+    # velocity, in the mass inner product: what is projected (its deviation from the old
+    # quasi-static velocity, or the whole)
     x[:] = 0.0
-    _mv(So, v, x, 1.0)
-    before[:] = 0.0
-    _spmv(Lo_p, Lo_i, Lo_d, x, before, 1.0)
+    _mv(So, v - vd_old if about_eq else v, x, 1.0)
+    z[:] = 0.0
+    _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
     w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, before, w, 1.0)
-    norms[2] = before @ w
-    if about_eq:
-        x[:] = 0.0
-        _mv(So, v - vd_old, x, 1.0)
-        z[:] = 0.0
-        _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
-        w[:] = 0.0
-        _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
-    else:
-        z[:] = before
+    _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
+    norms[2] = z @ w
     _spmtv(Ln_p, Ln_i, Ln_d, w, y)
     _mtv(Sn, y, v_n)
     x[:] = 0.0
@@ -462,8 +453,12 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     Returns (eta_new, v_new, info): energies before/after (with ``"deviation"`` also those of the
     motion about the quasi-static motion, ``dynamic_energy_*``) and the projection residuals of
     displacement and velocity (``residual_disp``, ``residual_vel``): the mass-weighted norm of
-    what the new retained modes cannot represent of what is projected, over that of the
-    flexible displacement (modal plus ``X u``) or velocity (whole) before the update. Part of it lies
+    what the new retained modes cannot represent of what is projected, over that of what is
+    projected (with ``"deviation"``, the motion about the quasi-static one, which the carry keeps:
+    the quasi-static motion is the new model's own, not projected; over the whole motion, a
+    deviation larger than a motion near rest read 6.6 on the twin-plates stress case whose
+    updates kept the energy to 1.5e-3; with ``"total"``, the flexible displacement, modal plus
+    ``X u``, less the new model's ``X' u``, and the velocity). Part of it lies
     along the new configuration's rigid motions, which flexible modes may not carry (they are
     mass-orthogonal to them: no momentum; the rigid solver's motion is the system's); the rest,
     ``residual_*_flexible``, is what the truncation loses (along the truncated modes, or outside

@@ -14,8 +14,9 @@ Sampled-data frame at ``solver.step`` (the control and output period):
 4. if a free gimbal angle moved more than ``update_threshold_deg`` from the angles of the last
    merge, the system is merged again, its modes recomputed (or taken from the cache of
    configurations already seen), and the flexible state carried across (flexible.map_state:
-   the motion about the quasi-static equilibrium is projected, the equilibrium is the new
-   model's). The merge is **centred on the coming interval**: at the RB angles extrapolated
+   the motion about the quasi-static one is projected, displacement about the equilibrium
+   ``Omega^-2 Bm u`` and velocity about its rate ``Omega^-2 Bm u_dot``, and the quasi-static
+   motion is the new model's). The merge is **centred on the coming interval**: at the RB angles extrapolated
    half an interval ahead along the gimbal rates (``update_ahead`` x the threshold for the
    fastest axis, no further than the last interval's duration at today's rates), so that a
    model is used on both sides of its angles and its first-order error changes sign within

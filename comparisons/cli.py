@@ -25,7 +25,7 @@ def cmd_reference(args) -> int:
         step = args.step.strip()
         if step != "auto":
             try:
-                float(step)
+                step = repr(float(step))        # (TOML for what Python reads: .001, 1., inf, nan)
             except ValueError:
                 raise ScenarioError(f"{args.file}: --step: a step in seconds or \"auto\", got {args.step!r}") from None
         overrides.append('reference.step="auto"' if step == "auto" else f"reference.step={step}")

@@ -39,13 +39,11 @@ def _divergence_causes(sc) -> str:
     control period against the retained modes), a spin (a constant-stiffness floating frame has no
     geometric stiffening: past its first clamped frequency the centrifugal softening wins and the
     deflection grows without bound), or loads beyond small deflections."""
+    from sadacs.simulate import sampled_loops, scene_spin
     why = []
-    controllers, bodies = getattr(sc, "controllers", ()), getattr(sc, "bodies", ())
-    if any(c.kind in ("gimbal_pd", "attitude_pd") and getattr(c, "sampled", False) for c in controllers):
+    if sampled_loops(sc):
         why.append("a sampled loop gone unstable (see the control period solver.step and the retained modes)")
-    spins = any(c.kind == "gimbal_pd" and c.command.kind == "spin_up" for c in controllers) or any(
-        any(abs(float(w)) > 0 for w in (getattr(b, "angular_velocity", None) or ())) for b in bodies)
-    if spins:
+    if scene_spin(sc) > 0:
         why.append("a spin past the body's first clamped frequency, where a constant-stiffness floating frame "
                    "without geometric stiffening diverges (the Kane-Ryan-Banerjee beam above 3.80 rad/s)")
     if not why:

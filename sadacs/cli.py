@@ -45,22 +45,19 @@ def count_option(value: int, flag: str) -> int:
 
 def at_rest_notes(sc) -> list[str]:
     """Notes for ``modes`` and ``linearize``, which are about rest at the initial configuration:
-    a scene that starts spinning (a body's initial angular velocity) or is spun up by a command
-    gets frequencies without the spin's effect, which the method leaves out (no geometric
-    stiffening nor centrifugal softening: a cantilever spun flapwise at gamma = Omega
-    sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening, 3.516 here whatever gamma;
+    a scene that starts spinning (a body's initial angular velocity, a hinge's initial rates) or
+    is spun up by a command gets frequencies without the spin's effect, which the method leaves
+    out (no geometric stiffening nor centrifugal softening: a cantilever spun flapwise at gamma =
+    Omega sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening, 3.516 here whatever gamma;
     an acceptance trial found no word of it)."""
-    w = max((float(np.linalg.norm(b.angular_velocity)) for b in sc.bodies if b.angular_velocity is not None),
-            default=0.0)
-    spin = [c for c in sc.controllers if c.command.kind == "spin_up"]
-    if w <= 0 and not spin:
+    from .simulate import scene_spin
+    w = scene_spin(sc)
+    if w <= 0:
         return []
-    what = (f"an initial spin of {w:.4g} rad/s" if w > 0 else "") + (" and " if w > 0 and spin else "") + (
-        f"a spin-up to {max(c.command.rate for c in spin):g} rad/s" if spin else "")
-    return [f"{what}: these frequencies are those at rest, without the spin's effect on the stiffness "
-            f"(the method has no geometric stiffening nor centrifugal softening; a cantilever spun flapwise "
-            f"at gamma = Omega sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening against 3.516 at "
-            f"rest, and these give 3.516 at every spin)"]
+    return [f"the scene spins (up to {w:.4g} rad/s): these frequencies are those at rest, without the spin's "
+            f"effect on the stiffness (the method has no geometric stiffening nor centrifugal softening; a "
+            f"cantilever spun flapwise at gamma = Omega sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with "
+            f"stiffening against 3.516 at rest, and these give 3.516 at every spin)"]
 
 
 def _parse_angles(sc, items: list[str]) -> np.ndarray:

@@ -211,6 +211,31 @@ def test_a_reference_spun_past_its_first_frequency_fails_naming_the_spin(tmp_pat
     assert "sampled loop" not in err
 
 
+def test_reference_step_option_reads_numbers_as_python_does(tmp_path, capsys):
+    """``--step .001`` is a number (TOML would not read the text '.001': it was refused as a
+    string without quotes, when the option was first passed through as text)."""
+    assert main(["reference", HUB, "--variant", "ci", "-q", "-o", str(tmp_path / "r.csv"), "--step", ".001"]) == 0
+    assert "step 0.001 s" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path, extra, cause", [
+    ("comparisons/scenarios/closed-loop-slew.toml", [], "sampled loop"),
+    (HUB, ["hinges.0.rates=[0.0, 3.0, 0.0]"], "spin past"),
+    (HUB, [], None)], ids=["sampled-loop", "spin-by-a-hinge", "neither"])
+def test_a_divergence_is_blamed_on_what_the_scene_has(path, extra, cause):
+    """The physics check names among a divergence's causes only what the scene has: a sampled
+    loop (an attitude_pd is always one), a spin, by any means (a body's initial rate, a hinge's
+    rates, a spin-up command of any controller; a hinge's rates and an inverse-inertia spin-up
+    were not seen)."""
+    from comparisons.health import _divergence_causes
+    text = _divergence_causes(load_scenario(path, extra, variant="ci"))
+    for c in ("sampled loop", "spin past"):
+        assert (c in text) == (c == cause), (path, extra, text)
+    spin = load_scenario("comparisons/scenarios/spin-up-beam.toml", ['controllers.spin.kind="inverse_inertia"'],
+                         variant="ci")
+    assert "spin past" in _divergence_causes(spin)
+
+
 @pytest.mark.parametrize("step, says", [("0", "positive finite"), ("-1", "positive finite"),
                                         ("inf", "positive finite"), ("0.01", "longer than solver.step"),
                                         ("abc", "--step")])

@@ -521,11 +521,13 @@ def test_modes_and_linearize_say_they_leave_a_spin_out(capsys, command):
     import json
     from sadacs.cli import main
     spun = ["--set", "bodies.hub.angular_velocity=[0.0, 0.0, 0.5]"]
-    for extra, noted in (([], False), (spun, True)):
+    by_hinge = ["--set", "hinges.0.rates=[0.0, 5.0, 0.0]"]        # an appendage spun by its hinge
+    for extra, noted in (([], None), (spun, 0.5), (by_hinge, 5)):
         assert main([command, str(HUB_PLATE), "--variant", "ci", "--json"] + extra) == 0
         out = capsys.readouterr()
         notes = json.loads(out.out)["notes"]
-        assert bool(notes) == noted and (("note: hub-plate: an initial spin of 0.5 rad/s" in out.err) == noted)
+        assert bool(notes) == (noted is not None)
+        assert (f"note: hub-plate: the scene spins (up to {noted:g} rad/s)" in out.err) == (noted is not None)
         assert all("geometric stiffening" in n for n in notes)
 
 

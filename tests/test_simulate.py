@@ -368,8 +368,15 @@ def test_deviation_carry_takes_a_quasi_static_motion_to_the_new_one():
     assert info["dynamic_energy_after"] <= 1e-24 * info["energy_before"], info
     _, v_whole, info_whole = map_state(old, new, s.comps, eq(old, u), eq(old, ud), u)
     assert np.abs(v_whole - eq(new, ud)).max() > 1e-3 * np.abs(eq(new, ud)).max()
-    # nothing of the (zero) deviation is lost; carried whole, part of the velocity is
-    assert info["residual_vel"] < 1e-12 < info_whole["residual_vel"], (info, info_whole)
+    assert info_whole["residual_vel"] > 1e-3, info_whole
+    # with a motion about the quasi-static one, the residual is that motion's alone: the same as
+    # carrying the deviation by itself (no input, the whole carry), which the quasi-static part
+    # does not enter
+    d_eta, d_v = 1e-3 * rng.standard_normal(old.r), 1e-3 * rng.standard_normal(old.r)
+    _, _, dev = map_state(old, new, s.comps, eq(old, u) + d_eta, eq(old, ud) + d_v, u, u_rate=ud)
+    _, _, alone = map_state(old, new, s.comps, d_eta, d_v)
+    for q in ("disp", "vel"):
+        assert dev[f"residual_{q}"] == pytest.approx(alone[f"residual_{q}"], rel=1e-9), (q, dev, alone)
 
 
 def test_coarse_updates_keep_the_vibration_after_the_loads():

@@ -443,7 +443,8 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     centred merges of ``sadacs.simulate`` beside it). With ``u_rate`` (the input's slope over
     the last step, its first-order hold) the velocity is carried the same way: its deviation
     from the old quasi-static velocity ``Omega^-2 Bm u_rate`` is projected and the new model's
-    ``Omega'^-2 Bm' u_rate`` added back. Carried whole, the old quasi-static velocity, which
+    ``Omega'^-2 Bm' u_rate`` added back (and the equilibrium is then a damped mode's under a
+    ramp, lagging by ``2 zeta Omega^-3 Bm u_rate``). Carried whole, the old quasi-static velocity, which
     the new model's does not match, is released as free vibration at every update made while
     the loads change: on paper-chain4 (ci, 5 deg, centred) the vibration after the loads was
     0.36 x the reference's, and is 0.94 x with the rate (appendage-4 tip 9 % -> 4 % off its
@@ -482,6 +483,10 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
         if u_rate is not None:
             vd_old = (old.Bm @ u_rate) / np.maximum(w2o, 1e-300)
             vd_new = (new.Bm @ u_rate) / np.maximum(w2n, 1e-300)
+            # a damped mode follows a ramp ``f = f0 + f' t`` lagging by 2 zeta / omega: its
+            # particular solution is ``f / omega^2 - 2 zeta f' / omega^3`` (the rate is unchanged)
+            eq_old = eq_old - 2.0 * old.zeta * vd_old / np.maximum(old.omega, 1e-300)
+            eq_new = eq_new - 2.0 * new.zeta * vd_new / np.maximum(new.omega, 1e-300)
     nx, nz = old.merged.nx, Mb.shape[0]
     uu = np.zeros(old.Bm.shape[1]) if u is None else np.asarray(u, float)
     Xo, Xn = (old.X, new.X) if quasi else (np.zeros((nx, len(uu))), np.zeros((nx, len(uu))))

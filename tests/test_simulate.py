@@ -379,6 +379,24 @@ def test_deviation_carry_takes_a_quasi_static_motion_to_the_new_one():
         assert dev[f"residual_{q}"] == pytest.approx(alone[f"residual_{q}"], rel=1e-9), (q, dev, alone)
 
 
+def test_a_damped_mode_on_its_ramp_response_maps_to_the_new_one():
+    """With modal damping a mode under a ramp f = f0 + f' t lags the static value: its
+    particular solution is eta = f / omega^2 - 2 zeta f' / omega^3, eta' = f' / omega^2 (it
+    solves eta'' + 2 zeta omega eta' + omega^2 eta = f exactly). A state on it maps to the new
+    model's across a 5 deg update, with no energy about it (without the lag term the carry
+    released 2 zeta f' / omega^3 as vibration: 1e-2 of the velocity fix's energy at zeta = 0.05)."""
+    sim, s, old, new = chain4_update(["solver.modal_damping=0.05"])
+    assert np.all(old.zeta > 0.04)
+    rng = np.random.default_rng(5)
+    u, ud = rng.standard_normal(sim.n_in), rng.standard_normal(sim.n_in)
+    part = lambda m: (m.Bm @ u / m.omega ** 2 - 2 * m.zeta * (m.Bm @ ud) / m.omega ** 3, m.Bm @ ud / m.omega ** 2)
+    eta_n, v_n, info = map_state(old, new, s.comps, *part(old), u, u_rate=ud)
+    e_new, v_new = part(new)
+    np.testing.assert_allclose(eta_n, e_new, rtol=0, atol=1e-12 * np.abs(e_new).max())
+    np.testing.assert_allclose(v_n, v_new, rtol=0, atol=1e-12 * np.abs(v_new).max())
+    assert info["dynamic_energy_after"] <= 1e-24 * info["energy_before"], info
+
+
 def test_coarse_updates_keep_the_vibration_after_the_loads():
     """paper-chain4 (ci): the appendage-4 tip's flexible vibration after the drive ends (4 s) at
     the default 5 deg updates (4 of them) against sadacs's own run at 0.25 deg (66): measured

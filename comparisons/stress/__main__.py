@@ -218,7 +218,10 @@ def case_twins(full: bool):
     e_max = float(eb.max(initial=0.0))
     jump = np.abs(ea - eb) / max(e_max, 1e-300)
     rel = np.abs(ea - eb) / np.maximum(eb, 1e-300)
-    big = eb >= 0.01 * e_max                       # updates carrying at least 1 % of the largest energy
+    # the residual is over what an update projects (the motion about the quasi-static one): read at
+    # the updates carrying at least 1 % of the largest such energy
+    ed = np.array([u.get("dynamic_energy_before", u["energy_before"]) for u in ups]) if ups else np.zeros(0)
+    big = ed >= 0.01 * float(ed.max(initial=0.0))
     resid = [max(u["residual_disp"], u["residual_vel"]) for u, b in zip(ups, big) if b]
     df = res.to_frame()
     sym = float(np.max(np.abs(df["sensor.a.tip.disp.z"] + df["sensor.b.tip.disp.z"]))) / max(
@@ -229,7 +232,8 @@ def case_twins(full: bool):
              "reference": "not run",
              "numbers": f"largest energy jump {jump.max(initial=0.0):.1e} and all jumps {jump.sum():.1e} of the largest "
                         f"flexible energy (largest relative to its own update {rel.max(initial=0.0):.1e}); largest "
-                        f"projection residual {max(resid, default=0.0):.2e} over the updates carrying >= 1 % of it; "
+                        f"projection residual {max(resid, default=0.0):.2e} over the updates carrying >= 1 % of the largest "
+                        f"energy about the quasi-static motion; "
                         f"tip symmetry defect {sym:.1e}"}]
 
 

@@ -218,3 +218,19 @@ def test_a_spin_up_compare_says_why_it_has_no_speedup(tmp_path):
     # the report says how far the root spun (it printed them as the W = 6 case's)
     assert "end before the 15 s spin-up does: the root reaches 3.4 rad/s, not W = 6" in report
     assert "sampled loop" not in report             # (the scene has none to blame)
+
+
+def test_an_unconverged_truth_says_where_its_refinement_stopped():
+    """The first three reference steps always run, so a truth may lie below ``reference.min_step``:
+    the report had said "refinement stopped at reference.min_step = 0.0005 s" of a truth run at
+    0.00025 s. Now it names the step where it stopped, and why."""
+    from types import SimpleNamespace
+
+    from comparisons.compare import convergence_sentence
+    sc = SimpleNamespace(reference=SimpleNamespace(min_step=5e-4))
+    below = SimpleNamespace(converged=False, steps=[1e-3, 5e-4, 2.5e-4], ref_error=0.02)
+    text = convergence_sentence(below, sc)
+    assert "already end below reference.min_step = 0.0005 s, at 0.00025 s" in text and "0.02" in text
+    above = SimpleNamespace(converged=False, steps=[4e-3, 2e-3, 1e-3, 5e-4], ref_error=0.02)
+    assert "stopped at 0.0005 s, where the next halving would pass reference.min_step" in convergence_sentence(above, sc)
+    assert convergence_sentence(SimpleNamespace(converged=True), sc).startswith("converged")

@@ -353,7 +353,8 @@ def cmd_sweep(args) -> int:
     journal of other scenario content or another variant is refused (exit code 2) unless
     ``--force``.
 
-    Exit codes: 0 complete; 2 refused (a bad point, an existing output, a foreign journal);
+    Exit codes: 0 complete (failed points are rows whose ``status`` says why, and the summary
+    line counts them); 2 refused (a bad point, an existing output, a foreign journal);
     130 interrupted by SIGINT (Ctrl-C): no point is launched after it, the finished ones are kept
     in the journal and written to ``OUT`` (or printed, stdout mode) as a partial table, and stderr
     says how many of how many finished and how to resume.
@@ -381,6 +382,12 @@ def cmd_sweep(args) -> int:
         if complete:
             s.close(remove_journal=True)
             runs = f"{len(df)} runs" + (f" ({s.resumed} from the journal, {s.ran} run now)" if s.resumed else "")
+            # a failed point is a result (its row says why), but the summary says how many there
+            # are: "sweep: 4 runs" hid one that stopped
+            failed = int((df["status"] != "ok").sum()) if "status" in df.columns and len(df) else 0
+            if failed:
+                first = str(df.loc[df["status"] != "ok", "status"].iloc[0])
+                runs += f", {failed} of them failed (see the status column; the first: {first[:160]})"
             say(f"sweep: {runs} -> {args.output or 'stdout'}")
             return 0
         where = (f" -> {args.output} (partial)" if args.output and len(df) else

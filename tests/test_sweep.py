@@ -438,3 +438,14 @@ def test_an_interrupt_while_a_chunk_is_recorded_keeps_its_other_rows(monkeypatch
     # every point had finished: all are recorded, each once, with its own row
     assert sorted(s.rows) == list(range(12))
     assert [s.rows[i]["point"] for i in range(12)] == [s.points[i][-1] for i in range(12)]
+
+
+def test_the_summary_line_counts_failed_points(tmp_path, capsys):
+    """A sweep whose point diverged completes (a failed point is a result, exit 0) and its summary
+    line says how many failed and why the first did: it read "sweep: 2 runs -> OUT"."""
+    from sadacs.cli import main
+    out = tmp_path / "s.csv"
+    assert main(["sweep", str(HUB_PLATE), "--variant", "ci", "-q", "--vary", "loads.0.profile.peak=[10.0, 1e9]",
+                 "-o", str(out)] + sum((["--set", f] for f in FAST), [])) == 0
+    err = capsys.readouterr().err
+    assert "sweep: 2 runs, 1 of them failed (see the status column; the first: failed:" in err, err

@@ -328,6 +328,24 @@ def _keep(A: sp.csr_matrix, n: int) -> sp.csr_matrix:
 
 # ----------------------------------------------------------------------------- the reader
 
+def _warn_unused_cards(model, bdf: Path) -> None:
+    """A warning naming the cards of the bulk data that do not enter the model: M and K come from
+    the OP4 or DMIG matrices alone, so elements, properties, materials, lumped masses (CONM2...),
+    rigid elements, constraints and loads in the deck are not read (a 0.81 kg CONM2 at a beam's
+    tip was dropped without a word). Matrices exported with them in (PARAM,EXTOUT) already hold
+    their contribution."""
+    import warnings
+    read = {c.upper() for c in _BDF_CARDS} | {"PARAM", "EIGRL", "EIGR", "ENDDATA", "INCLUDE"}
+    kinds = {name: n for name, n in (getattr(model, "card_count", None) or {}).items()
+             if name.upper() not in read}
+    if kinds:
+        listed = ", ".join(f"{n} {t}" for t, n in sorted(kinds.items()))
+        warnings.warn(f"{bdf.name}: the bulk data's {listed} card(s) are not read: M and K come from the "
+                      f"OP4/DMIG matrices alone, with only the GRIDs (positions, CD systems) and SET1 groups of "
+                      f"the deck; a mass or element the matrices do not hold is not in the model (add lumped "
+                      f"masses as the component's `masses`)", RuntimeWarning, stacklevel=3)
+
+
 def read_nastran(bdf: str | Path, op4: str | Path | None = None, punch: str | Path | None = None,
                  mass: str = "MGG", stiffness: str = "KGG") -> ImportedFE:
     """Read a NASTRAN structural model into :class:`sadacs.fe_import.ImportedFE`.
@@ -370,6 +388,7 @@ def read_nastran(bdf: str | Path, op4: str | Path | None = None, punch: str | Pa
     names = [mass.strip().upper(), stiffness.strip().upper()]
 
     model = _read_model(read_bdf, bdf)
+    _warn_unused_cards(model, bdf)
     ids, nodes, frames = _grids(model)
     if op4 is not None:
         matrix_file, kind = Path(op4), "op4"

@@ -278,7 +278,9 @@ def test_full_deck_with_include(tmp_path):
                     "INCLUDE 'grids.bdf'\nCBAR,1,1,1,2,0.,1.,0.\nCBAR,2,1,2,3,0.,1.,0.\n"
                     "PBAR,1,1,1.-4,1.-9,2.-9,3.-9\nMAT1,1,2.1+11,,0.3,7850.\nENDDATA\n")
     op4 = write_op4_ascii(tmp_path / "beam.op4", {"KGG": K, "MGG": M})
-    fe = read_nastran(deck, op4=op4)
+    # the cards that do not enter the model are named (a CONM2 in a deck was dropped silently)
+    with pytest.warns(RuntimeWarning, match=r"2 CBAR, 1 MAT1, 1 PBAR card\(s\) are not read"):
+        fe = read_nastran(deck, op4=op4)
     np.testing.assert_array_equal(fe.nodes, nodes)
     assert fe.source["bdf"] == "deck.bdf"
     assert fe.source["bdf_includes"] == [{"name": "grids.bdf", "sha256": file_digest(grids)}]

@@ -311,6 +311,13 @@ def cmd_linearize(args) -> int:
     lm = linearize(sim)
     out = linearize_json(sim, lm)
     out["notes"] = at_rest_notes(sc)
+    if sc.controllers:
+        # (an attitude_pd scene read 12 zero poles, the PD not closed, without a word)
+        kinds = ", ".join(sorted({c.kind + ("" if c.kind != "gimbal_pd" or c.sampled else " (analog)")
+                                  for c in sc.controllers}))
+        out["notes"].append(f"the model is the open-loop plant: the scenario's {len(sc.controllers)} "
+                            f"controller(s) ({kinds}) are not closed in it; its inputs are where they act "
+                            f"(close the loops on it, e.g. python-control's feedback on to_control())")
     for n in out["notes"]:
         print(f"note: {sc.name}: {n}", file=sys.stderr)
     if args.json:

@@ -512,6 +512,17 @@ def test_cli_modes_refuses_bad_angles_with_the_file_and_the_option(capsys, angle
 SPIN_UP = LIB / "spin-up-beam.toml"
 
 
+def test_linearize_says_it_is_the_open_loop_plant(capsys):
+    """A scene with controllers gets a note that linearize leaves them open (closed-loop-slew's
+    PD read as the open-loop plant's poles without a word); a scene without gets none."""
+    import json
+    from sadacs.cli import main
+    for path, noted in ((LIB / "closed-loop-slew.toml", True), (HUB_PLATE, False)):
+        assert main(["linearize", str(path), "--variant", "ci", "--json"]) == 0
+        notes = json.loads(capsys.readouterr().out)["notes"]
+        assert any("open-loop plant" in n and "gimbal_pd" in n for n in notes) == noted, notes
+
+
 @pytest.mark.parametrize("command", ["modes", "linearize"])
 def test_modes_and_linearize_say_they_leave_a_spin_out(capsys, command):
     """``modes`` and ``linearize`` are about rest: a scene that starts spinning (or is spun up)
@@ -527,7 +538,10 @@ def test_modes_and_linearize_say_they_leave_a_spin_out(capsys, command):
         out = capsys.readouterr()
         notes = json.loads(out.out)["notes"]
         assert bool(notes) == (noted is not None)
-        assert (f"note: hub-plate: the scene spins (up to {noted:g} rad/s)" in out.err) == (noted is not None)
+        if noted is not None:
+            assert f"note: hub-plate: the scene spins (up to {noted:g} rad/s)" in out.err
+        else:
+            assert "note:" not in out.err
         assert all("geometric stiffening" in n for n in notes)
 
 

@@ -119,7 +119,8 @@ def mode_report(sc, angles=None, cache_dir=None) -> ModesReport:
     merged = merge(system, angles, springs=True)
     m = system_modes(merged, system, cutoff_hz=sc.solver.cutoff_hz, count=sc.solver.retained_modes)
     comps = {b.component: c for b, c in zip(sc.bodies, system.comps)}
-    return ModesReport(m, comps, {k: component_effective_mass(c, 0) for k, c in comps.items()},
+    return ModesReport(m, comps, {k: component_effective_mass(c, 0) for k, c in comps.items()
+                                  if len(c.interface_points)},                # (a lone rigid body has none)
                        system_participation(merged, system, m), angles)
 
 

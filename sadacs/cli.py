@@ -113,7 +113,8 @@ def cmd_modes(args) -> int:
     for b, c in zip(sc.bodies, system.comps):
         if b.component in comps:
             continue
-        em = component_effective_mass(c, 0)
+        # (about the first interface: a rigid body joined to nothing has none, and no modes)
+        em = component_effective_mass(c, 0) if len(c.interface_points) else None
         comps[b.component] = {
             "nodes": int(c.n_nodes), "mass": float(c.mass), "com": (c.com + 0.0).tolist(),   # (no -0.0)
             "inertia": (c.inertia + 0.0).tolist(), "fixed_interface_hz": c.fixed_interface_hz.tolist(),
@@ -121,7 +122,7 @@ def cmd_modes(args) -> int:
             # effective masses of the fixed-interface modes about the first interface: kg
             # (translation), kg m^2 about the interface point (rotation); fraction/residual per
             # direction [tx, ty, tz, rx, ry, rz]
-            "effective_mass": {
+            "effective_mass": None if em is None else {
                 "interface": em.interface, "point": em.point.tolist(), "hz": em.hz.tolist(),
                 "translation": em.effective[:, :3].tolist(), "rotation": em.effective[:, 3:].tolist(),
                 "total": em.total.tolist(), "fraction": em.fraction.tolist(),

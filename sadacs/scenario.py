@@ -227,14 +227,20 @@ class BoxComponent(_Component):
 
 
 class RigidComponent(_Component):
-    """A rigid component: mass properties only."""
+    """A rigid component: mass properties only. Its interfaces are the points hinges attach to,
+    so a body joined to nothing (a single rigid spacecraft) needs none."""
     shape: Literal["rigid"]
     mass: Num = Field(gt=0, description="kg")
     com: Vec3 = [0.0, 0.0, 0.0]
     inertia: Mat3
-    interfaces: dict[str, Patch]
+    interfaces: dict[str, Patch] = {}
     sensors: dict[str, Patch] = {}
     masses: list[LumpedMass] = []
+
+    @field_validator("interfaces")
+    @classmethod
+    def _some_interface(cls, v):          # (overrides the flexible components' rule: none is fine)
+        return v
 
     @field_validator("inertia")
     @classmethod

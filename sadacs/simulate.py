@@ -70,7 +70,8 @@ _log = logging.getLogger("sadacs")       # progress of long work (the CLI shows 
 LOCK_MEASURE = 0.05
 #: a sensor's elastic displacement beyond this fraction of its component's size stops the run
 DEFLECTION_LIMIT = 0.1
-#: explicit RK4 is stable for omega h < 2.78 (on the imaginary axis)
+#: explicit RK4 is stable for |lambda h| below 2.83 on the imaginary axis (2 sqrt 2: an undamped
+#: spring) and 2.785 on the negative real axis; the bound used is the smaller, for either
 RK4_LIMIT = 2.78
 #: a scene without external loads (gimbal torques, springs and gimbal controllers are internal)
 #: conserves the rigid tree's linear and angular momentum; a drift beyond this fraction of the
@@ -175,8 +176,8 @@ class Simulator(Scene):
         # the bodies whose velocity-product fields drive the FB (solver.inertial_loads): rigid rows
         self.inl_rows = np.array([self.pos[b] for b in self.plant.inputs.inertial], np.int64)
         #: warnings every run of this setup carries (what the inertial loads cannot load)
-        self.setup_warnings = ((inertial_warnings(s) if len(self.inl_rows) else []) + undeformable_bodies(s)
-                               if self.flexible else [])
+        self.setup_warnings = (((inertial_warnings(s) if len(self.inl_rows) else []) + undeformable_bodies(s)
+                                if self.flexible else []) + null_loads(sc))
         self.mode_cache: dict = {}
         self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
@@ -955,6 +956,22 @@ def sampled_loops(sc) -> bool:
     always sampled), as :attr:`sadacs.scene.Scene.has_sampled_control` says of a built scene."""
     return any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
                for c in getattr(sc, "controllers", ()))
+
+
+def null_loads(sc) -> list[str]:
+    """Warnings for loads that apply nothing: a zero vector, or a profile that is zero at every
+    time (``peak`` 0, its default, or a table of zeros). A step torque written without ``peak``
+    moved nothing, silently: the run was one of a body at rest."""
+    out = []
+    for i, ld in enumerate(sc.loads):
+        p = ld.profile
+        zero_profile = (all(float(v) == 0.0 for v in p.values) if p.kind == "table" else float(p.peak) == 0.0)
+        zero_vector = ld.vector is not None and all(float(v) == 0.0 for v in ld.vector)
+        if zero_profile or zero_vector:
+            why = (f"its {p.kind} profile is zero at every time" + (" (peak 0, the default)" if p.kind != "table" else "")
+                   if zero_profile else "its vector is zero")
+            out.append(f"load {ld.name if ld.name is not None else i!r} applies nothing: {why}")
+    return out
 
 
 def undeformable_bodies(system) -> list[str]:

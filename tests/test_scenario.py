@@ -577,3 +577,53 @@ def test_cli_refuses_counts_below_one(tmp_path, capsys, command, option, value):
     err = capsys.readouterr().err
     assert err.startswith(f"error: {HUB_PLATE}: {option} {value}: must be a positive integer"), err
     assert not any(tmp_path.iterdir())
+
+
+LONE_RIGID = """
+name = "lone-rigid"
+[components.bus]
+shape = "rigid"
+mass = 2.0
+inertia = [[2.0, 0, 0], [0, 3.0, 0], [0, 0, 4.0]]
+sensors.c = { point = [0.0, 0.0, 0.0] }
+[[bodies]]
+name = "hub"
+component = "bus"
+angular_velocity = [0.0, 0.0, 0.1]
+[[loads]]
+name = "tq"
+kind = "body_torque"
+body = "hub"
+sensor = "c"
+vector = [0.0, 0.0, 0.5]
+profile = { kind = "step", PEAK start = 0.0 }
+[outputs]
+channels = ["body.hub.rate"]
+[solver]
+duration = 1.0
+step = 0.01
+"""
+
+
+def test_a_lone_rigid_body_needs_no_interface_and_a_null_load_is_said(tmp_path, capsys):
+    """A rigid component joined to nothing needs no interface (SCENARIOS.md asks none; it was
+    refused: "components.bus.interfaces: missing"): a free body under a body torque spins up as
+    w = w0 + T t / J; ``modes`` works on it. A load that applies nothing (a step without
+    ``peak``, whose default is 0) is said, not run silently as a body at rest."""
+    import numpy as np
+    import pandas as pd
+
+    from sadacs.cli import main
+    f = tmp_path / "lone.toml"
+    f.write_text(LONE_RIGID.replace("PEAK", "peak = 1.0,"))
+    out = tmp_path / "r.csv"
+    assert main(["simulate", str(f), "-q", "-o", str(out)]) == 0
+    df = pd.read_csv(out)
+    np.testing.assert_allclose(df["body.hub.rate.z"], 0.1 + 0.5 / 4.0 * df["t"], rtol=0, atol=1e-12)
+    assert "applies nothing" not in capsys.readouterr().err
+    assert main(["modes", str(f), "--json"]) == 0
+    capsys.readouterr()
+    f.write_text(LONE_RIGID.replace("PEAK", ""))
+    assert main(["simulate", str(f), "-q", "-o", str(tmp_path / "z.csv")]) == 0
+    assert "load 'tq' applies nothing: its step profile is zero at every time (peak 0, the default)" in \
+        capsys.readouterr().err

@@ -226,6 +226,11 @@ def _matched_step(sc, refi, run_at, E: float, progress) -> tuple[float, float]:
         progress(f"reference at step {h:.4g} s (matched accuracy)")
         r = run_at(h)
         errors[r.step] = refi.error_of(r.result.to_frame())
+        # (listed in reference.csv with the refinement's runs: the search is checkable from it)
+        if getattr(refi, "log", None) is not None:
+            refi.log.append({"step": r.step, "wall_s": getattr(r, "wall_s", float("nan")),
+                             "cached": bool(getattr(r, "counters", {}).get("cached", False)),
+                             "error": errors[r.step], "role": "matched-accuracy search"})
         return r.step, errors[r.step]
 
     failed = [f["step"] for f in getattr(refi, "log", []) if "failed" in f]
@@ -494,6 +499,9 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
     else:
         (out_dir / "speedup.csv").unlink(missing_ok=True)
     reflog = pd.DataFrame(refi.log)
+    if len(reflog):
+        reflog["role"] = (reflog["role"] if "role" in reflog.columns else pd.Series(index=reflog.index, dtype=object))
+        reflog["role"] = reflog["role"].fillna("refinement")
     reflog.to_csv(out_dir / "reference.csv", index=False, float_format="%.6g")
     sad_rows = [r for r in rows if r["run"] == "sadacs"]
     silent = no_signal(sad_rows)

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -33,7 +34,13 @@ def test_hub_plate_reference_error_is_below_a_tenth_of_the_headline(hub_plate):
     assert ref["converged"] and ref["error"] <= 0.1 * h["value"]
     assert ref["production_step"] >= ref["truth_step"]
     log = pd.read_csv(out / "reference.csv")
-    assert len(log) >= 3 and (log["step"].diff().dropna() < 0).all()      # refined, coarse to fine
+    refined = log[log["role"] == "refinement"]
+    assert len(refined) >= 3 and (refined["step"].diff().dropna() < 0).all()      # refined, coarse to fine
+    # every run the matched-accuracy search added is listed with its error (it was not)
+    searched = log[log["role"] == "matched-accuracy search"]
+    assert set(log["role"]) <= {"refinement", "matched-accuracy search"} and searched["error"].notna().all()
+    matched = {r["kind"]: r for r in s["speed"]}["matched accuracy"]["reference_step"]
+    assert np.isclose(log["step"], matched, rtol=1e-9).any()           # the matched step is among them
     report = (out / "report.md").read_text()
     assert "estimated error" in report and "converged" in report
 

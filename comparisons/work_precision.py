@@ -98,7 +98,7 @@ def _fast_grid(sc, quick: bool):
     rstep = sc.reference.step
     # update thresholds coarser than the default too: where the error is the method's floor (full
     # paper-tree-slew: 0.527 at every setting), the cheapest way to it has the fewest updates
-    thresholds = (5.0, 1.0) if quick else (20.0, 10.0, 5.0, 1.0)
+    thresholds = (5.0, 1.0) if quick else (40.0, 20.0, 10.0, 5.0, 1.0)
     for st, c, res, thr in itertools.product(steps, cuts, (True, False), thresholds):
         sets = [f"solver.step={st:.10g}", f"solver.residual={'true' if res else 'false'}",
                 f"solver.update_threshold_deg={thr:g}"]

@@ -337,6 +337,22 @@ def _mtv(A, x, out):
 
 
 @nb.njit(**_JIT)
+def _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, stiffness, q, dz, x, y):
+    """One projection onto the new retained modes, from ``w`` = W z (W the bodies' K or M):
+    ``q = S'^T L'^T w`` (over ``omega'^2`` in the stiffness inner product) and what of z they do
+    not hold, ``dz = z - L' S' q`` (``x``, ``y``: scratch of the merged size)."""
+    _spmtv(Ln_p, Ln_i, Ln_d, w, y)
+    _mtv(Sn, y, q)
+    if stiffness:
+        for i in range(len(q)):
+            q[i] /= max(w2n[i], 1e-300)
+    x[:] = 0.0
+    _mv(Sn, q, x, 1.0)
+    dz[:] = z
+    _spmv(Ln_p, Ln_i, Ln_d, x, dz, -1.0)
+
+
+@nb.njit(**_JIT)
 def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb_i, Mb_d,
                   So, Sn, Xo, Xn, w2o, w2n, eq_old, eq_new, vd_old, vd_new, eta, v, u, quasi, about_eq,
                   eta_n, v_n, dz_x, dz_v, norms, energies):
@@ -372,14 +388,7 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
             _mv(Xn, u, x, 1.0)
             _spmv(Ln_p, Ln_i, Ln_d, x, z, -1.0)
     _spmv(Kb_p, Kb_i, Kb_d, z, w, 1.0)
-    _spmtv(Ln_p, Ln_i, Ln_d, w, y)
-    _mtv(Sn, y, eta_n)
-    for i in range(len(eta_n)):
-        eta_n[i] /= max(w2n[i], 1e-300)
-    x[:] = 0.0
-    _mv(Sn, eta_n, x, 1.0)
-    dz_x[:] = z
-    _spmv(Ln_p, Ln_i, Ln_d, x, dz_x, -1.0)
+    _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, True, eta_n, dz_x, x, y)
     if about_eq:
         eta_n += eq_new
     w[:] = 0.0
@@ -397,12 +406,7 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     w[:] = 0.0
     _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
     norms[2] = z @ w
-    _spmtv(Ln_p, Ln_i, Ln_d, w, y)
-    _mtv(Sn, y, v_n)
-    x[:] = 0.0
-    _mv(Sn, v_n, x, 1.0)
-    dz_v[:] = z
-    _spmv(Ln_p, Ln_i, Ln_d, x, dz_v, -1.0)
+    _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, False, v_n, dz_v, x, y)
     if about_eq:
         v_n += vd_new
     w[:] = 0.0

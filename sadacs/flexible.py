@@ -337,6 +337,14 @@ def _mtv(A, x, out):
 
 
 @nb.njit(**_JIT)
+def _mass_square(Mb_p, Mb_i, Mb_d, a, w):
+    """``a^T Mb a``, leaving ``w = Mb a``."""
+    w[:] = 0.0
+    _spmv(Mb_p, Mb_i, Mb_d, a, w, 1.0)
+    return a @ w
+
+
+@nb.njit(**_JIT)
 def _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, stiffness, q, dz, x, y):
     """One projection onto the new retained modes, from ``w`` = W z (W the bodies' K or M):
     ``q = S'^T L'^T w`` (over ``omega'^2`` in the stiffness inner product) and what of z they do
@@ -391,27 +399,19 @@ def _carry_kernel(Lo_p, Lo_i, Lo_d, Ln_p, Ln_i, Ln_d, Kb_p, Kb_i, Kb_d, Mb_p, Mb
     _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, True, eta_n, dz_x, x, y)
     if about_eq:
         eta_n += eq_new
-    w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
-    norms[0] = z @ w
-    w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, dz_x, w, 1.0)
-    norms[1] = dz_x @ w
+    norms[0] = _mass_square(Mb_p, Mb_i, Mb_d, z, w)
+    norms[1] = _mass_square(Mb_p, Mb_i, Mb_d, dz_x, w)
     # velocity, in the mass inner product: what is projected (its deviation from the old
     # quasi-static velocity, or the whole)
     x[:] = 0.0
     _mv(So, v - vd_old if about_eq else v, x, 1.0)
     z[:] = 0.0
     _spmv(Lo_p, Lo_i, Lo_d, x, z, 1.0)
-    w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, z, w, 1.0)
-    norms[2] = z @ w
+    norms[2] = _mass_square(Mb_p, Mb_i, Mb_d, z, w)          # (w = Mb z: the mass projection's)
     _onto_new_modes(Ln_p, Ln_i, Ln_d, Sn, w, z, w2n, False, v_n, dz_v, x, y)
     if about_eq:
         v_n += vd_new
-    w[:] = 0.0
-    _spmv(Mb_p, Mb_i, Mb_d, dz_v, w, 1.0)
-    norms[3] = dz_v @ w
+    norms[3] = _mass_square(Mb_p, Mb_i, Mb_d, dz_v, w)
     energies[0] = 0.5 * (v @ v + w2o @ (eta * eta))
     energies[1] = 0.5 * (v_n @ v_n + w2n @ (eta_n * eta_n))
     d_o = eta - eq_old

@@ -403,7 +403,6 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
     offsets, theta_index, nx = st.offsets, st.theta_index, st.nx
     L = [None] * system.n_bodies
     nh = len(system.hinges)
-    C_qp = [None] * nh
     Cs = np.zeros((nh, 3, 3))                 # the hinges' R_{q <- p}, stacked
     Gs = np.zeros((nh, 3, 3))                 # the free axes' rotations in the q frame, q_triad Qi[:, free]
     none = np.zeros(0, dtype=int)
@@ -421,7 +420,6 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
             check_regular(hd.name, hd.sequence, angles[h], hd.free, Pi=Pi)
         C = Cs[h]
         C[:] = hinge_rotation(system, h, angles[h], E)        # R_{q <- p}
-        C_qp[h] = C
         if st.port_plan[h] is None:
             st.port_plan[h] = _port_plan(L[hd.p_body], system.comps[hd.p_body].interface_maps[hd.port])
         J, W = _port_motion(st.port_plan[h], L[hd.p_body])
@@ -461,7 +459,7 @@ def merge(system: System, angles: np.ndarray | None = None, springs: bool = Fals
                       np.empty((system.n_bodies, 6, 6 + system.n_free)), R)
     if st.csr_plan is None:
         st.csr_plan = _csr_plan(L)
-    return Merged(angles, M, K, tuple(L), theta_index, R, tuple(C_qp), springs, st.csr_plan)
+    return Merged(angles, M, K, tuple(L), theta_index, R, tuple(Cs), springs, st.csr_plan)
 
 
 @nb.njit(cache=True)

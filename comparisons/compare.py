@@ -552,11 +552,10 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
         extremes = {"sadacs": float(fast.result.to_frame()[tip].min()), "geometrically exact": float(ref_df[tip].min())}
         if refi.ffrf_df is not None:
             extremes["FFRF reference"] = float(refi.ffrf_df[tip].min())
-        spin = next((c.command for c in sc.controllers if c.command.kind == "spin_up"), None)
+        from sadacs.scene import spin_up_reached
+        spin, reached = spin_up_reached(sc)
         span = ""
         if spin is not None:
-            from sadacs.loads import command_value
-            reached = float(command_value(spin, np.array([sc.solver.duration]))[1][0])
             span = (f" over the run's {sc.solver.duration:g} s, spun up to W = {spin.rate:g} rad/s" if
                     reached >= spin.rate * (1 - 1e-9) else
                     f" over the run's {sc.solver.duration:g} s, which end before the {spin.start + spin.duration:g} s "

@@ -39,7 +39,7 @@ def _divergence_causes(sc) -> str:
     control period against the retained modes), a spin (a constant-stiffness floating frame has no
     geometric stiffening: past its first clamped frequency the centrifugal softening wins and the
     deflection grows without bound), or loads beyond small deflections."""
-    from sadacs.simulate import sampled_loops, scene_spin
+    from sadacs.scene import sampled_loops, scene_spin
     why = []
     if sampled_loops(sc):
         why.append("a sampled loop gone unstable (see the control period solver.step and the retained modes)")

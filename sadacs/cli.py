@@ -50,7 +50,7 @@ def at_rest_notes(sc) -> list[str]:
     out (no geometric stiffening nor centrifugal softening: a cantilever spun flapwise at gamma =
     Omega sqrt(rho A L^4 / EI) = 6 has lambda_1 = 7.36 with stiffening, 3.516 here whatever gamma;
     an acceptance trial found no word of it)."""
-    from .simulate import scene_spin
+    from .scene import scene_spin
     w = scene_spin(sc)
     if w <= 0:
         return []

@@ -56,6 +56,37 @@ def initial_state(system: System) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([r, quat / np.linalg.norm(quat), th]), np.concatenate([R.T @ vN, w, thd])
 
 
+def scene_spin(sc) -> float:
+    """The largest spin rate (rad/s) a scenario starts with or is driven to: a body's initial
+    angular velocity, a hinge's initial rates, a ``spin_up`` command's rate (of any controller);
+    0 for a scene at rest. ``modes`` and ``linearize`` say their frequencies are at rest when it
+    is not 0, and a run's physics check names the spin among the causes of a divergence (an
+    appendage spun by its hinge's rates, or by an inverse-inertia spin-up, got neither)."""
+    w = [float(np.linalg.norm(b.angular_velocity)) for b in getattr(sc, "bodies", ())
+         if getattr(b, "angular_velocity", None) is not None]
+    w += [float(np.abs(h.rates).max(initial=0.0)) for h in getattr(sc, "hinges", ())]
+    w += [abs(float(c.command.rate)) for c in getattr(sc, "controllers", ()) if c.command.kind == "spin_up"]
+    return max(w, default=0.0)
+
+
+def sampled_loops(sc) -> bool:
+    """Whether a scenario closes a sampled loop: a sampled ``gimbal_pd``, or an ``attitude_pd``
+    (always sampled). :attr:`Scene.has_sampled_control` of a built scene; the physics check
+    names it among a divergence's causes."""
+    return any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
+               for c in getattr(sc, "controllers", ()))
+
+
+def spin_up_reached(sc):
+    """(the ``spin_up`` command, the rate its root reaches by the end of the run) of a scenario,
+    or (None, 0.0): a run shorter than the spin-up (the spin-up beam's ci variant, 8 s of 15)
+    never spins at the command's rate, and its rows and reports say so."""
+    cmd = next((c.command for c in getattr(sc, "controllers", ()) if c.command.kind == "spin_up"), None)
+    if cmd is None:
+        return None, 0.0
+    return cmd, float(command_value(cmd, np.array([sc.solver.duration]))[1][0])
+
+
 class _StepBreakpoints(dict):
     """step index -> the breakpoints inside that step; a step without any reads as ``[]``."""
 
@@ -82,8 +113,7 @@ class Scene:
         self.wrench_targets = [(self.pos[s.body_index(b)],
                                 s.comps[s.body_index(b)].sensor_points[s.comps[s.body_index(b)].sensor_index(n)])
                                for b, n in self.wrench_pairs]
-        self.has_sampled_control = any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
-                                       for c in sc.controllers)
+        self.has_sampled_control = sampled_loops(sc)
         self.k_axis = np.array([s.hinges[h].stiffness[a] for h, a in s.free_axes])
         self.c_axis = np.array([s.hinges[h].damping[a] for h, a in s.free_axes])
 

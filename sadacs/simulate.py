@@ -938,26 +938,6 @@ def _blas_controller():
 _ONE_BLAS_DEPTH = 0
 
 
-def scene_spin(sc) -> float:
-    """The largest spin rate (rad/s) a scenario starts with or is driven to: a body's initial
-    angular velocity, a hinge's initial rates, a ``spin_up`` command's rate (of any controller);
-    0 for a scene at rest. ``modes`` and ``linearize`` say their frequencies are at rest when it
-    is not 0, and a run's physics check names the spin among the causes of a divergence (an
-    appendage spun by its hinge's rates, or by an inverse-inertia spin-up, got neither)."""
-    w = [float(np.linalg.norm(b.angular_velocity)) for b in getattr(sc, "bodies", ())
-         if getattr(b, "angular_velocity", None) is not None]
-    w += [float(np.abs(h.rates).max(initial=0.0)) for h in getattr(sc, "hinges", ())]
-    w += [abs(float(c.command.rate)) for c in getattr(sc, "controllers", ()) if c.command.kind == "spin_up"]
-    return max(w, default=0.0)
-
-
-def sampled_loops(sc) -> bool:
-    """Whether a scenario closes a sampled loop (a sampled ``gimbal_pd``, or an ``attitude_pd``,
-    always sampled), as :attr:`sadacs.scene.Scene.has_sampled_control` says of a built scene."""
-    return any((c.kind == "gimbal_pd" and c.sampled) or c.kind == "attitude_pd"
-               for c in getattr(sc, "controllers", ()))
-
-
 def null_loads(sc) -> list[str]:
     """Warnings for loads that apply nothing: a zero vector, or a profile that is zero at every
     time (``peak`` 0, its default, or a table of zeros). A step torque written without ``peak``

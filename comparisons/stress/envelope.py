@@ -27,13 +27,11 @@ def spin_up_grid(rates=(1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0), variant="ci", cache
     from comparisons.metrics import compare_tables
     from reference.beam_truth import spin_up_truth_for
     rows = []
-    from sadacs.loads import command_value
+    from sadacs.scene import spin_up_reached
     for W in rates:
         sc = sadacs.load(SPIN, variant=variant, overrides=[f"controllers.spin.command.rate={W}"])
-        # the rate the run reaches: a run shorter than the spin-up (the ci variant's 8 s of 15 s)
-        # never spins at W, and its row must not read as one that does
-        cmd = next(c.command for c in sc.controllers if c.command.kind == "spin_up")
-        reached = float(command_value(cmd, np.array([sc.solver.duration]))[1][0])
+        # the rate the run reaches: a row of a run shorter than the spin-up must not read as W's
+        cmd, reached = spin_up_reached(sc)
         case = f"W={W:g}" + ("" if reached >= W * (1 - 1e-9) else
                              f" (reaches {reached:.3g} rad/s: {sc.solver.duration:g} s of the "
                              f"{cmd.start + cmd.duration:g} s spin-up)")

@@ -547,8 +547,10 @@ class Simulator(Scene):
                 if fb is not None and self.updates_enabled and np.abs(q[7:] - merge_free).max(initial=0.0) > thr:
                     mode_update(k, q[7:].copy(), v[6:].copy())
                 k += 1
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as e:
             # Ctrl-C: the samples recorded so far are the run's partial table (rows before k)
+            if not by_interrupt(e):
+                raise
             if bar is not None:
                 bar.close()
             part = SimulationResult(times[:k], list(self.columns), out[:k].copy(), dict(self.counters),
@@ -911,6 +913,19 @@ class Simulator(Scene):
 
 _BLAS = None
 _NUMBA_STARTED = False        # numba's registries loaded in this process (Simulator._start_numba)
+
+
+def by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is a Ctrl-C: a KeyboardInterrupt, or an error with one among its causes.
+    The signal handler's KeyboardInterrupt, raised while numba's dispatcher is in C (choosing or
+    loading a compiled function), comes out of the call as a SystemError caused by it."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _loop_needs_compiling() -> bool:

@@ -527,7 +527,10 @@ class Sweep:
                         bar.update(1)
         except KeyboardInterrupt:
             raise
-        except BaseException:
+        except BaseException as e:
+            from .simulate import by_interrupt
+            if by_interrupt(e):         # Ctrl-C inside compiled code (a SystemError): an interruption
+                raise KeyboardInterrupt from e
             if self.journal is not None and self.done:
                 self.log(f"sweep: stopped by an error after {self.done} of {self.total} points; the finished "
                          f"ones are in {self.journal.path}: rerun the same command to resume")

@@ -290,17 +290,27 @@ def test_two_writers_of_one_output_leave_one_whole_table(tmp_path):
     assert not list(tmp_path.glob("*.part"))
 
 
-def test_ctrl_c_keeps_the_samples_simulated_so_far(tmp_path, capsys, monkeypatch):
-    """Ctrl-C during `simulate` (here: a KeyboardInterrupt at the kernel's second segment) keeps the
-    table up to the last recorded sample as OUT.incomplete.csv with its log, and exits 130 without
-    a traceback (a run stopped at 42 % of 200,000 steps kept nothing)."""
+def _ctrl_c_in_numba():
+    """What a Ctrl-C raises when the signal handler runs while numba's dispatcher is in C: a
+    SystemError caused by the KeyboardInterrupt (a sweep in CI exited 1 so, not 130)."""
+    err = SystemError("CPUDispatcher(<function _euler_and_Pi>) returned a result with an exception set")
+    err.__cause__ = KeyboardInterrupt()
+    return err
+
+
+@pytest.mark.parametrize("ctrl_c", [KeyboardInterrupt, _ctrl_c_in_numba], ids=["python", "inside-numba"])
+def test_ctrl_c_keeps_the_samples_simulated_so_far(tmp_path, capsys, monkeypatch, ctrl_c):
+    """Ctrl-C during `simulate` (here: a KeyboardInterrupt at the kernel's second segment, raised
+    in Python or inside a compiled call) keeps the table up to the last recorded sample as
+    OUT.incomplete.csv with its log, and exits 130 without a traceback (a run stopped at 42 % of
+    200,000 steps kept nothing)."""
     calls = []
     original = Simulator._run_kernel
 
     def interrupted(self, *a, **k):
         calls.append(1)
         if len(calls) == 2:
-            raise KeyboardInterrupt
+            raise ctrl_c()
         return original(self, *a, **k)
     monkeypatch.setattr(Simulator, "_run_kernel", interrupted)
     rc, out = run_cli(tmp_path, "comparisons/scenarios/paper-tree-slew.toml")

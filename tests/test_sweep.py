@@ -449,3 +449,33 @@ def test_the_summary_line_counts_failed_points(tmp_path, capsys):
                  "-o", str(out)] + sum((["--set", f] for f in FAST), [])) == 0
     err = capsys.readouterr().err
     assert "sweep: 2 runs, 1 of them failed (see the status column; the first: failed:" in err, err
+
+
+def test_a_ctrl_c_inside_compiled_code_is_an_interruption_not_a_crash(tmp_path, capsys, monkeypatch):
+    """A SIGINT whose KeyboardInterrupt is raised while numba's dispatcher is in C comes out as a
+    SystemError caused by it: the sweep is interrupted (exit 130, the finished points written,
+    resumable), not stopped by an error with exit 1 (as it was in CI, by the timing of a signal)."""
+    import sadacs.sweep as sw
+    from sadacs.cli import main
+    original, calls = sw.run_point, []
+
+    def point(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            err = SystemError("CPUDispatcher(<function _euler_and_Pi>) returned a result with an exception set")
+            raise err from KeyboardInterrupt()
+        return original(*a, **k)
+    monkeypatch.setattr(sw, "run_point", point)
+    out = tmp_path / "s.csv"
+    rc = main(["sweep", str(HUB_PLATE), "--variant", "ci", "-q", "--vary", "loads.0.profile.peak=[10.0, 20.0, 30.0]",
+               "-o", str(out)] + sum((["--set", f] for f in FAST), []))
+    err = capsys.readouterr().err
+    assert rc == 130, err
+    assert "interrupted: 1 of 3 points finished" in err and "rerun the same command to resume" in err
+    assert len(pd.read_csv(out)) == 1
+    # and an error that is not an interruption still stops the sweep as an error
+    calls.clear()
+    monkeypatch.setattr(sw, "run_point", lambda *a, **k: (_ for _ in ()).throw(SystemError("broken")))
+    with pytest.raises(SystemError, match="broken"):
+        main(["sweep", str(HUB_PLATE), "--variant", "ci", "-q", "--vary", "loads.0.profile.peak=[10.0, 20.0]",
+              "-o", str(tmp_path / "t.csv")] + sum((["--set", f] for f in FAST), []))

@@ -93,7 +93,9 @@ def speedups(fast_front, ref_front, n_levels: int = 6, time_key: str = "wall_s",
 
 def _fast_grid(sc, quick: bool):
     h, cut = sc.solver.step, sc.solver.cutoff_hz
-    steps = [2 * h, h, h / 2] if quick else [4 * h, 2 * h, h, h / 2, h / 4]
+    # up to 8 sample periods coarser: where the error is the method's floor, the cheapest way to
+    # it may sample less often (the error is measured at the run's own samples, as for any step)
+    steps = [2 * h, h, h / 2] if quick else [8 * h, 4 * h, 2 * h, h, h / 2, h / 4]
     cuts = [cut / 2, cut, 2 * cut] if cut else [None]
     rstep = sc.reference.step
     # update thresholds coarser than the default too: where the error is the method's floor (full
@@ -110,17 +112,21 @@ def _fast_grid(sc, quick: bool):
 
 
 def _ref_grid(sc, truth_steps, quick: bool):
-    """Steps from the sample period (the largest the reference takes) down to twice the truth's,
-    each as the reference runs it: ``solver.step / ceil(solver.step / step)`` (a whole number of
-    steps per sample; a 4 ms request at a 5 ms sample runs at 2.5 ms), requests that run at one
-    step taken once (they were listed under the requested steps, one run twice)."""
+    """Steps from twice the sample period down to twice the truth's, each as the reference runs
+    it: ``solver.step / ceil(solver.step / step)`` (a whole number of steps per sample; a 4 ms
+    request at a 5 ms sample runs at 2.5 ms), requests that run at one step taken once (they were
+    listed under the requested steps, one run twice). The reference takes at most one step per
+    sample, so the step of twice the sample period (not in ``quick``) runs with the samples that
+    far apart (``sample``: the sample period it runs with), as the fast solver's coarse steps do."""
     h0, hs = float(truth_steps[0]), float(sc.solver.step)
     cand = [hs, hs / 2, 4 * h0, 2 * h0, h0, h0 / 2] if not quick else [hs, 2 * h0, h0]
     runs = {round(hs / substeps(hs, s), 12) for s in cand}
     steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
+    if not quick:
+        steps = [2 * hs] + steps
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
                          [(s, 0.9, 1e-5) for s in steps[:2]]:
-        yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol}
+        yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol, "sample": max(st, hs)}
 
 
 def run(path, variant=None, overrides=(), out=None, repeats: int = 3, ref_repeats: int = 1,
@@ -178,9 +184,13 @@ def run(path, variant=None, overrides=(), out=None, repeats: int = 3, ref_repeat
                                    relative_tolerance=settings["relative_tolerance"])
         walls, r = [], None
         cold = not modes_cache          # the first run also computes Exudyn's component modes
+        s_ref = sc
+        if settings["sample"] > float(sc.solver.step) * (1 + 1e-9):
+            s_ref = load_scenario(path, [*overrides, f"solver.step={settings['sample']:.10g}",
+                                         f"reference.step={settings['step']:.10g}"], variant)
         try:
             for _ in range(ref_repeats):
-                r = run_reference(sc, step=settings["step"], settings=opts, use_cache=False,
+                r = run_reference(s_ref, step=settings["step"], settings=opts, use_cache=False,
                                   modes_cache=modes_cache)
                 walls.append(r.wall_s)
         except RuntimeError as e:
@@ -234,7 +244,7 @@ def rewrite(out, sample_step: float | None = None) -> dict:
     for p in points:
         if p["code"] == "sadacs":
             p["residual"] = bool(p["residual"])
-        elif sample_step and np.isfinite(p.get("step", np.nan)):
+        elif sample_step and np.isfinite(p.get("step", np.nan)) and p["step"] <= sample_step * (1 + 1e-9):
             p["step"] = float(sample_step / substeps(sample_step, p["step"]))
     if sample_step:
         pd.DataFrame(points).to_csv(out / "points.csv", index=False, float_format="%.6g")

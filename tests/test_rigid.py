@@ -322,6 +322,31 @@ def test_bad_trees_are_refused():
         rigid.step_rk4(tree, np.zeros(10), np.zeros(8), 0.1)
 
 
+def test_the_packing_checks_agree_with_numpy():
+    """The tree's cheap validity checks (rotation: orthonormal and det > 0 by a triple product;
+    inertia: positive definite by Sylvester's minors) decide as numpy's allclose, det and
+    eigvalsh do, on random and borderline matrices."""
+    from scipy.spatial.transform import Rotation
+    from sadacs.rigid.model import _check_rotation, _det3, _positive_definite3
+    rng = np.random.default_rng(7)
+    for R in Rotation.random(20, random_state=3).as_matrix():
+        shear = lambda e: R @ (np.eye(3) + e * np.eye(3)[[1, 2, 0]])    # noqa: E731 (off-diagonal e)
+        for M, ok in ((R, True), (-R, False), (shear(2e-9), False), (shear(2e-10), True),
+                      (R * (1 + 2e-6), True), (R * (1 + 2e-5), False), (R[[1, 0, 2]], False)):
+            assert _det3(M) == pytest.approx(np.linalg.det(M), abs=1e-12)
+            numpy_ok = np.allclose(M.T @ M, np.eye(3), atol=1e-9) and np.linalg.det(M) >= 0
+            assert numpy_ok == ok
+            if ok:
+                _check_rotation(M, "R")
+            else:
+                with pytest.raises(ValueError, match="proper rotation"):
+                    _check_rotation(M, "R")
+    for _ in range(200):
+        A = rng.normal(size=(3, 3))
+        S = A @ A.T + rng.uniform(-3, 1) * np.eye(3)     # indefinite, semidefinite-ish or definite
+        assert _positive_definite3(S) == (np.linalg.eigvalsh(S)[0] > 0)
+
+
 # ------------------------------------------------------------------------------------------
 # 3. integrator: conservation and order
 # ------------------------------------------------------------------------------------------

@@ -113,11 +113,32 @@ class PackedTree:
         return pt
 
 
+_I3 = np.eye(3)
+
+
+def _close(a, b, atol: float) -> bool:
+    """``np.allclose(a, b, atol=atol)`` (rtol 1e-5) for finite arrays, without its overhead (it
+    cost a third of packing a tree: 10 calls of ~50 us for a four-body tree)."""
+    return bool((np.abs(a - b) <= atol + 1e-5 * np.abs(b)).all())
+
+
+def _det3(M) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 def _check_rotation(R, what):
     R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+    if R.shape != (3, 3) or not _close(R.T @ R, _I3, 1e-9) or _det3(R) < 0:
         raise ValueError(f"{what} must be a proper rotation matrix (3, 3)")
     return R
+
+
+def _positive_definite3(S) -> bool:
+    """A symmetric 3 x 3 matrix is positive definite iff its leading principal minors are
+    positive (Sylvester's criterion)."""
+    (a, b, _), (_, e, _) = S.tolist()[:2]
+    return a > 0 and a * e - b * b > 0 and _det3(S) > 0
 
 
 def compile_tree(tree: RigidTree) -> PackedTree:
@@ -139,7 +160,7 @@ def compile_tree(tree: RigidTree) -> PackedTree:
             raise ValueError(f"body {b.name!r}: mass must be > 0")
         if np.asarray(b.com).shape != (3,) or I3.shape != (3, 3):
             raise ValueError(f"body {b.name!r}: com must be (3,), inertia (3, 3)")
-        if not np.allclose(I3, I3.T, atol=1e-12 * max(1.0, np.abs(I3).max())) or np.linalg.eigvalsh(I3)[0] <= 0:
+        if not _close(I3, I3.T, 1e-12 * max(1.0, np.abs(I3).max())) or not _positive_definite3(I3):
             raise ValueError(f"body {b.name!r}: inertia must be symmetric positive definite")
 
     link_parent, link_axis, link_R0, link_p0, link_k, link_c = [-1], [-1], [np.eye(3)], [np.zeros(3)], [0.0], [0.0]

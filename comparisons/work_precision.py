@@ -112,18 +112,20 @@ def _fast_grid(sc, quick: bool):
 
 
 def _ref_grid(sc, truth_steps, quick: bool):
-    """Steps from twice the sample period down to twice the truth's, each as the reference runs
-    it: ``solver.step / ceil(solver.step / step)`` (a whole number of steps per sample; a 4 ms
-    request at a 5 ms sample runs at 2.5 ms), requests that run at one step taken once (they were
-    listed under the requested steps, one run twice). The reference takes at most one step per
-    sample, so the step of twice the sample period (not in ``quick``) runs with the samples that
-    far apart (``sample``: the sample period it runs with), as the fast solver's coarse steps do."""
+    """Steps from eight sample periods down to twice the truth's, each as the reference runs it:
+    ``solver.step / ceil(solver.step / step)`` (a whole number of steps per sample; a 4 ms request
+    at a 5 ms sample runs at 2.5 ms), requests that run at one step taken once (they were listed
+    under the requested steps, one run twice). The reference takes at most one step per sample, so
+    the steps of 2, 4 and 8 sample periods (not in ``quick``) run with the samples that far apart
+    (``sample``: the sample period it runs with), as the fast solver's coarse steps do: both codes
+    are searched over the same range of steps (at full size paper-tree-slew's reference was more
+    accurate at 20 ms than at 10 ms, and faster)."""
     h0, hs = float(truth_steps[0]), float(sc.solver.step)
     cand = [hs, hs / 2, 4 * h0, 2 * h0, h0, h0 / 2] if not quick else [hs, 2 * h0, h0]
     runs = {round(hs / substeps(hs, s), 12) for s in cand}
     steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
     if not quick:
-        steps = [2 * hs] + steps
+        steps = [8 * hs, 4 * hs, 2 * hs] + steps
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
                          [(s, 0.9, 1e-5) for s in steps[:2]]:
         yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol, "sample": max(st, hs)}

@@ -88,8 +88,8 @@ def test_the_reference_grid_lists_the_steps_the_reference_runs_at():
     grid = list(_ref_grid(sc, [2e-3, 1e-3, 5e-4], quick=False))
     steps = sorted({g["step"] for g in grid}, reverse=True)
     # requested 10, 5, 8, 4, 2, 1 ms: 8 ms runs at 5 ms (two per sample), 4 ms at 3.33 ms (three);
-    # and 20 ms, one step per sample of 20 ms
-    assert steps == pytest.approx([0.02, 0.01, 0.005, 0.01 / 3, 0.002, 0.001])
+    # and 80, 40, 20 ms, one step per sample of that length
+    assert steps == pytest.approx([0.08, 0.04, 0.02, 0.01, 0.005, 0.01 / 3, 0.002, 0.001])
     for g in grid:
         assert g["sample"] == pytest.approx(max(g["step"], 0.01))
         assert abs(g["sample"] / g["step"] - round(g["sample"] / g["step"])) < 1e-9   # whole steps per sample

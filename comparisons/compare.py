@@ -545,6 +545,11 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
                " (every system mode; the reference can only damp each body's clamped modes, so the errors include "
                "the difference of the two damping models).")
             + " The ablation row with the other model shows what the difference weighs.")
+    warned = list(getattr(fast.result, "warnings", []) or [])
+    if warned:
+        # what `sadacs simulate` would have printed: the run left the method's validity envelope
+        notes.append("The fast solver's run warned (its validity envelope; `counters.envelope`): "
+                     + "; ".join(warned) + ".")
     lines += [f"- {n}" for n in notes]
     extremes = None
     tip = "sensor.beam.tip.disp.y"
@@ -601,7 +606,7 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
                              "error_column": refi.ref_error_column, "converged": refi.converged,
                              "target": refi.target, "production_step": refi.production_step,
                              "order": float(getattr(refi, "order", {}).get(refi.ref_error_column, float("nan")))},
-               "no_signal": silent, "speed": speed, "counters": c, "notes": list(notes)}
+               "no_signal": silent, "speed": speed, "counters": c, "notes": list(notes), "warnings": warned}
     if extremes is not None:
         summary["min_tip_deflection"] = extremes
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))

@@ -121,6 +121,31 @@ def _record(I, F, W, q, v, y, yd, needs_kin, Rk, pk, tw, rec_kind, rec_col, rec_
 
 
 @nb.njit(**_JIT)
+def _vibration_share(has_fb, Bm, u, eta, etad, w2) -> float:
+    """The share of the retained modes' motion that is free vibration: with the quasi-static
+    response ``eta_s = Bm u / omega^2`` to the input ``u``, sqrt(E_d / (E_d + E_s)) for the
+    energies E_d = sum(omega^2 (eta - eta_s)^2 + etad^2) and E_s = sum(omega^2 eta_s^2); 0 for
+    no motion or no FB."""
+    if not has_fb:
+        return 0.0
+    ed = 0.0
+    es = 0.0
+    for m in range(eta.shape[0]):
+        if w2[m] <= 0.0:
+            continue
+        f = 0.0
+        for i in range(u.shape[0]):
+            f += Bm[m, i] * u[i]
+        qs = f / w2[m]
+        d = eta[m] - qs
+        ed += w2[m] * d * d + etad[m] * etad[m]
+        es += w2[m] * qs * qs
+    if ed + es <= 0.0:
+        return 0.0
+    return math.sqrt(ed / (ed + es))
+
+
+@nb.njit(**_JIT)
 def run_samples(k_first, k_stop, N, h, nsub, times,
                 I, F, W, Z, q, v,
                 U3, k0, nf, ir, wr_kb, wr_p, wr_c0,
@@ -132,9 +157,9 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 lock_mid, lock_fixed, lock_proper, lock_measure, disp_r0, disp_lim,
                 has_mom, mom_every, mom_ref, mom_state, mom_tol, energy_growth,
                 updates_enabled, merge_free, thr,
-                env_on, P_env, env, inl_rows, inl_c0):
+                env_on, P_env, env, inl_rows, inl_c0, env_w2):
     """Samples k_first .. k_stop - 1 (sample N only records). Mutates q, v, eta, etad, u_prev,
-    u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max]). Returns (code, k, steps done): the
+    u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max, integral of rate^2 x vibration share dt]). Returns (code, k, steps done): the
     code says why it returned (module constants) and k at which sample. ``inl_rows``: the rigid
     rows of the bodies whose velocity-product fields are FB inputs from column ``inl_c0``
     (:mod:`sadacs.inertial`; empty: none)."""
@@ -253,6 +278,11 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                     env[1] = fm
             if spd > env[0]:
                 env[0] = spd
+            if k < N:
+                # the rate held over the sample to come, weighted by the share of the retained
+                # modes' motion that is free vibration (about the quasi-static response to the
+                # current input, which the missing softening does not make drift in phase)
+                env[2] += spd * spd * h * _vibration_share(has_fb, Bm, u_prev, eta, etad, env_w2)
         if k == N:
             return DONE, k, steps
         # 3. sampled controllers on the total motion

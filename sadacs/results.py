@@ -13,7 +13,8 @@ class SimulationResult:
     """t : (n,) s. columns : names (``<channel>.<component>``). data : (n, ncols).
     counters : steps, rhs_evals, merges, eigensolutions, mode_updates, mode_cache_hits,
     reductions, reduction_cache_hits, setup_s, loop_s, envelope (the run's validity
-    indicators: ``rate_ratio``, ``flex_rotation_rad``; see :meth:`Simulator.envelope_warnings`).
+    indicators: ``rate_ratio``, ``spin_phase_rad``, ``flex_rotation_rad``; see
+    :meth:`Simulator.envelope_warnings`).
     updates : one dict per mode update. warnings : the run left the validity envelope (text)."""
     t: np.ndarray
     columns: list[str]

@@ -99,6 +99,20 @@ ENERGY_GROWTH = 0.05
 #: it passes 5 % at a ratio of 0.346. The warning starts a little before, at 0.3 (error ~4 %). A
 #: run that fails beyond it says so in its failure.
 ENVELOPE_RATE_RATIO = 0.3
+#: the same missing centrifugal softening shifts a free vibration perpendicular to a body's rotation
+#: axis from omega to sqrt(omega^2 - Omega^2) (the floating-frame reference has it): over a run its
+#: phase drifts by int Omega^2 dt / (2 omega), growing linearly at a steady spin, so an undamped
+#: free vibration's rms difference is about that phase / sqrt(3) while it is small. A beam kicked
+#: on a hub spinning at 5, 10 and 25 rad/s (0.048, 0.096 and 0.24 x its first frequency, no rate
+#: warning): phase 0.24, 0.96 and 5.97 rad after 2 s, flexible-part error 0.088, 0.35 and 0.91
+#: against the reference (0.37 x the phase while it is small; damping 0.005). ``spin_phase_rad`` integrates the fastest flexible body's rate squared times
+#: the share of the FB's motion that is free vibration (about the quasi-static response to the
+#: input, which does not drift), over twice the FB's first frequency: a bound (no drift along the
+#: rotation axis). The warning starts at 0.1 rad; the library reads 6e-5-0.012 on the paper
+#: scenes, 0.003 on the spin-up beam (ci; its deformation is quasi-static), 0.67-1.46 on
+#: spinning-panels (errors 0.05-0.08: its panels vibrate mostly along the spin axis)
+ENVELOPE_SPIN_PHASE = 0.1
+_NO_BM, _NO_W2 = np.zeros((0, 0)), np.zeros(0)
 #: flexible models kept in a shared (sweep) mode cache, oldest dropped first
 SHARED_MODES_MAX = 64
 #: the bodies' structural damping matrices (damping_model "components"), per system's components and ratio
@@ -343,7 +357,7 @@ class Simulator(Scene):
         watch = self._monitor_plan()
         mom = self._momentum_plan()
         P_env = self._envelope_plan() if fb is not None else None
-        env_acc = np.zeros(2)                 # [max body rate, max flexible gimbal rotation]
+        env_acc = np.zeros(3)                 # [max body rate, max flexible gimbal rotation, int rate^2 dt]
         w1_min = float(fb.omega[0]) if fb is not None and fb.r else np.inf
         fast = self._kernel_plan(watch, mom, P_env) if loop == "compiled" else None
 
@@ -352,7 +366,8 @@ class Simulator(Scene):
                 return None
             return {"max_body_rate": float(env_acc[0]), "first_flexible_hz": w1_min / (2 * np.pi),
                     "rate_ratio": float(env_acc[0]) / w1_min if np.isfinite(w1_min) else 0.0,
-                    "flex_rotation_rad": float(env_acc[1])}
+                    "flex_rotation_rad": float(env_acc[1]),
+                    "spin_phase_rad": float(env_acc[2]) / (2.0 * w1_min) if np.isfinite(w1_min) else 0.0}
 
         def failed(k_good, t, where, cause):
             # a run beyond the method's validity envelope when it failed says so: that is then the
@@ -471,6 +486,10 @@ class Simulator(Scene):
                         spd += float((P_env @ np.abs(v[6:])).max())
                         env_acc[1] = max(env_acc[1], float(np.abs(y[:nf]).max()))
                     env_acc[0] = max(env_acc[0], spd)
+                    if k < N:
+                        env_acc[2] += spd * spd * h * _loop._vibration_share(
+                            fb is not None, fb.Bm if fb is not None else _NO_BM, np.asarray(u_prev, float),
+                            eta, etad, fb.omega ** 2 if fb is not None else _NO_W2)
                 if k == N:
                     break
                 u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
@@ -657,7 +676,8 @@ class Simulator(Scene):
             fp["lock_mid"], fp["lock_fixed"], fp["lock_proper"], LOCK_MEASURE, fp["disp_r0"], fp["disp_lim"],
             fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
-            fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial)
+            fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial,
+            fb.omega ** 2 if fb is not None else fp["no_fb"][0])
         if not _loop.run_samples.overloads:        # (a dict: `.signatures` builds a list, 30 us)
             self._load_loop(args)
         res = _loop.run_samples(*args)
@@ -717,8 +737,9 @@ class Simulator(Scene):
         """The run's validity warnings, with the numbers: a flexible body turning at a rate
         comparable to its first flexible frequency (the method has no geometric stiffening: its
         error grows as the square of the ratio, passing 5 % near :data:`ENVELOPE_RATE_RATIO` on
-        the spin-up beam), and flexible gimbal rotations beyond the small-rotation model
-        (:data:`ENVELOPE_FLEX_ROTATION`)."""
+        the spin-up beam), the phase a free vibration can lose to the missing centrifugal softening
+        over the run (:data:`ENVELOPE_SPIN_PHASE`), and flexible gimbal rotations beyond the
+        small-rotation model (:data:`ENVELOPE_FLEX_ROTATION`)."""
         if not env:
             return []
         out = []
@@ -726,9 +747,17 @@ class Simulator(Scene):
             out.append(f"a flexible body turned at up to {env['max_body_rate']:.4g} rad/s, "
                        f"{env['rate_ratio']:.3g} x its first flexible frequency "
                        f"({2 * np.pi * env['first_flexible_hz']:.4g} rad/s): beyond the method's envelope "
-                       f"(ratio {ENVELOPE_RATE_RATIO:g}), where the missing geometric stiffening makes its "
-                       f"flexible-part error pass ~5 % (spin-up beam); expect errors growing as the ratio "
-                       f"squared")
+                       f"(ratio {ENVELOPE_RATE_RATIO:g}), where the missing geometric stiffening and "
+                       f"centrifugal softening make its flexible-part error pass ~5 % (spin-up beam); expect "
+                       f"errors growing as the ratio squared")
+        if env.get("spin_phase_rad", 0.0) > ENVELOPE_SPIN_PHASE:
+            out.append(f"the flexible bodies turned enough that the centrifugal softening the method leaves "
+                       f"out can shift the phase of their vibration by up to {env['spin_phase_rad']:.3g} rad over "
+                       f"the run (the integral of the rate squared over twice the first flexible frequency, "
+                       f"{2 * np.pi * env['first_flexible_hz']:.4g} rad/s; warned from {ENVELOPE_SPIN_PHASE:g}): "
+                       f"a free vibration perpendicular to the rotation axis then differs from the floating-frame "
+                       f"reference's by up to about that phase / sqrt(3) in rms (none along the axis; quasi-static "
+                       f"deformation under the spin does not drift)")
         if env["flex_rotation_rad"] > ENVELOPE_FLEX_ROTATION:
             out.append(f"flexible gimbal rotations reached {env['flex_rotation_rad']:.3g} rad, beyond the "
                        f"small-rotation flexible model's {ENVELOPE_FLEX_ROTATION:g} rad")

@@ -45,6 +45,18 @@ def test_hub_plate_reference_error_is_below_a_tenth_of_the_headline(hub_plate):
     assert "estimated error" in report and "converged" in report
 
 
+def test_the_fast_solvers_envelope_warnings_reach_the_report(hub_plate, tmp_path, monkeypatch):
+    """A warning of the fast solver's run (its validity envelope) is in the compare report and
+    summary (`sadacs compare` dropped them: a spinning beam 91 % off its reference carried none);
+    hub-plate warns of nothing."""
+    from sadacs.simulate import Simulator
+    assert hub_plate[1]["warnings"] == []
+    monkeypatch.setattr(Simulator, "envelope_warnings", staticmethod(lambda env: ["a flexible body spun (test)"]))
+    s = compare_scenario(f"{LIB}/hub-plate.toml", tmp_path, variant="ci", repeats=1, progress=lambda m: None)
+    assert s["warnings"] == ["a flexible body spun (test)"]
+    assert "The fast solver's run warned" in (tmp_path / "report.md").read_text()
+
+
 def test_hub_plate_table_and_ablations(hub_plate):
     out, s = hub_plate
     t = pd.read_csv(out / "table.csv")

@@ -109,6 +109,79 @@ def test_monitor_warns_outside_the_envelope_and_not_inside():
     assert quiet.warnings == [] and quiet.counters["envelope"]["rate_ratio"] < 0.1 * ENVELOPE_RATE_RATIO
 
 
+SPIN_BEAM = """
+name = "spin-beam"
+[materials.al]
+E = 70e9
+nu = 0.33
+rho = 2700.0
+[components.hubc]
+shape = "rigid"
+mass = 1000.0
+com = [0.0, 0.0, 0.0]
+inertia = [[1e4, 0, 0], [0, 1e4, 0], [0, 0, 1e4]]
+interfaces.port = { point = [0.5, 0.0, 0.0] }
+[components.beamc]
+shape = "box"
+size = [1.0, 0.02, 0.02]
+corner = [0.0, -0.01, -0.01]
+divisions = [6, 1, 1]
+element = "hex27"
+material = "al"
+fixed_interface_modes = 4
+interfaces.root = { face = "x-" }
+sensors.tip = { point = [1.0, 0.0, 0.0] }
+[[bodies]]
+name = "hub"
+component = "hubc"
+angular_velocity = [0.0, 0.0, 25.0]
+[[bodies]]
+name = "beam"
+component = "beamc"
+[[hinges]]
+name = "root"
+inboard = "hub.port"
+outboard = "beam.root"
+sequence = "123"
+free = [false, false, false]
+[[loads]]
+name = "kick"
+kind = "body_force"
+body = "beam"
+sensor = "tip"
+vector = [0.0, 1.0, 0.0]
+profile = { kind = "pulse", peak = 2.0, start = 0.0, duration = 0.005 }
+[outputs]
+channels = ["sensor.beam.tip.disp"]
+[solver]
+duration = 2.0
+step = 0.001
+"""
+
+
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_a_free_vibration_on_a_spinning_hub_warns_of_its_phase_drift(tmp_path, loop):
+    """A beam on a hub spinning at 25 rad/s (0.24 x its first frequency: no rate warning), kicked
+    in the spin plane, vibrates freely: the missing centrifugal softening makes its phase drift
+    by int Omega^2 dt / (2 omega_1) (against Exudyn's floating frame: a flexible-part error of 0.91
+    after 2 s, which no warning flagged). The indicator is that integral here, the vibration share
+    being 1 once the kick is over (the beam's locked hinge: the body rate is the hub's); the run
+    warns with it. Unspun, the same beam reads ~0 and stays silent."""
+    from sadacs.simulate import ENVELOPE_RATE_RATIO, ENVELOPE_SPIN_PHASE
+    f = tmp_path / "spin.toml"
+    f.write_text(SPIN_BEAM)
+    r = Simulator(load_scenario(f)).run(progress=False, loop=loop)
+    env = r.counters["envelope"]
+    w1 = 2 * np.pi * env["first_flexible_hz"]
+    assert env["rate_ratio"] == pytest.approx(25.0 / w1) and env["rate_ratio"] < ENVELOPE_RATE_RATIO
+    assert env["spin_phase_rad"] == pytest.approx(25.0 ** 2 * (2.0 - 0.005) / (2 * w1), rel=2e-3)
+    assert env["spin_phase_rad"] > ENVELOPE_SPIN_PHASE
+    assert len(r.warnings) == 1 and "centrifugal softening" in r.warnings[0]
+    still = Simulator(load_scenario(f, ["bodies.hub.angular_velocity=[0.0, 0.0, 0.0]"])).run(progress=False, loop=loop)
+    # (the kick turns the free hub too: 1e-4 rad/s)
+    assert still.counters["envelope"]["spin_phase_rad"] < 1e-9 and still.warnings == []
+
+
 def test_a_run_that_fails_beyond_the_envelope_says_so(tmp_path, capsys):
     """The spin-up beam at W = 10 rad/s stops on its elastic deflection (1 m, a tenth of the
     beam) at t = 6.6 s, past the rate where the method's missing stiffening matters: the

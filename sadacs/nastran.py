@@ -18,7 +18,9 @@ Conventions
 """
 from __future__ import annotations
 
+import io
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -88,8 +90,18 @@ def _read_model(read_bdf, bdf: Path):
     try:
         model = read_bdf(str(bdf), xref=False, read_cards=_BDF_CARDS, debug=None)
     except MissingDeckSections:
-        # Bulk data alone (no executive or case control, no BEGIN BULK): read it as such.
-        model = read_bdf(str(bdf), punch=True, xref=False, read_cards=_BDF_CARDS, debug=None)
+        text = bdf.read_text(errors="replace")
+        if not re.search(r"^\s*BEGIN\s+BULK", text, re.IGNORECASE | re.MULTILINE):
+            # Bulk data alone (no executive or case control, no BEGIN BULK): read it as such.
+            model = read_bdf(str(bdf), punch=True, xref=False, read_cards=_BDF_CARDS, debug=None)
+        elif re.search(r"^\s*INCLUDE", text, re.IGNORECASE | re.MULTILINE):
+            raise ValueError(f"{bdf.name} has BEGIN BULK but no executive and case control (no CEND before "
+                             f"it) and INCLUDEs other files: add the control sections (at least a CEND line "
+                             f"before BEGIN BULK) or remove the BEGIN BULK line") from None
+        else:
+            # BEGIN BULK without the sections before it (pyNastran reads it neither as a deck nor as
+            # bulk data: "Is there a second BEGIN BULK in your deck?"): an empty case control
+            model = read_bdf(io.StringIO("CEND\n" + text), xref=False, read_cards=_BDF_CARDS, debug=None)
     points = sorted(model.spoints) + sorted(model.epoints)
     if points:
         raise ValueError(

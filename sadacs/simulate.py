@@ -191,7 +191,7 @@ class Simulator(Scene):
         self.inl_rows = np.array([self.pos[b] for b in self.plant.inputs.inertial], np.int64)
         #: warnings every run of this setup carries (what the inertial loads cannot load)
         self.setup_warnings = (((inertial_warnings(s) if len(self.inl_rows) else []) + undeformable_bodies(s)
-                                if self.flexible else []) + null_loads(sc))
+                                if self.flexible else []) + null_loads(sc) + no_outputs(sc))
         self.mode_cache: dict = {}
         self._kept_modes: dict = {}        # per (base model, retained count): the model keeping more modes
         self.shared_modes = shared_modes
@@ -980,6 +980,14 @@ def _blas_controller():
 
 
 _ONE_BLAS_DEPTH = 0
+
+
+def no_outputs(sc) -> list[str]:
+    """A warning for a scenario without output channels (``[outputs]`` missing or empty): its
+    table holds the time only (it was written so silently)."""
+    if sc.outputs.channels:
+        return []
+    return ["the scenario names no output channels ([outputs] channels): the table holds the time only"]
 
 
 def null_loads(sc) -> list[str]:

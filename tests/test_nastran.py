@@ -266,6 +266,15 @@ def test_square_dmig_and_bare_bulk_data(tmp_path):
     np.testing.assert_array_equal(fe.nodes, nodes)
     np.testing.assert_allclose(fe.K.toarray(), K, rtol=1e-9, atol=0)
     np.testing.assert_allclose(fe.M.toarray(), M, rtol=1e-9, atol=0)
+    # bulk data after a BEGIN BULK line, without the control sections before it: read the same
+    # (pyNastran refused it: "Is there a second BEGIN BULK in your deck?")
+    bulk = tmp_path / "bulk.bdf"
+    bulk.write_text("BEGIN BULK\n" + bdf.read_text() + "ENDDATA\n")
+    np.testing.assert_array_equal(read_nastran(bulk, punch=pch).nodes, nodes)
+    # and one that INCLUDEs its grids is refused with what to write instead
+    (tmp_path / "inc.bdf").write_text("BEGIN BULK\nINCLUDE 'bare.bdf'\nENDDATA\n")
+    with pytest.raises(ValueError, match="CEND line before BEGIN BULK"):
+        read_nastran(tmp_path / "inc.bdf", punch=pch)
 
 
 def test_full_deck_with_include(tmp_path):

@@ -625,5 +625,12 @@ def test_a_lone_rigid_body_needs_no_interface_and_a_null_load_is_said(tmp_path, 
     capsys.readouterr()
     f.write_text(LONE_RIGID.replace("PEAK", ""))
     assert main(["simulate", str(f), "-q", "-o", str(tmp_path / "z.csv")]) == 0
-    assert "load 'tq' applies nothing: its step profile is zero at every time (peak 0, the default)" in \
-        capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "load 'tq' applies nothing: its step profile is zero at every time (peak 0, the default)" in err
+    assert "no output channels" not in err
+    # a file without [outputs] runs, and says that its table is the time alone
+    head, _, tail = LONE_RIGID.replace("PEAK", "peak = 1.0,").partition("[outputs]")
+    f.write_text(head + "\n".join(tail.splitlines()[2:]))
+    assert main(["simulate", str(f), "-q", "-o", str(tmp_path / "t.csv")]) == 0
+    assert "no output channels" in capsys.readouterr().err
+    assert list(pd.read_csv(tmp_path / "t.csv").columns) == ["t"]

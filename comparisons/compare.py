@@ -548,7 +548,8 @@ def write_report(sc, out_dir: Path, rows, speed, fast: Run, refi, ref_df, rigid_
     warned = list(getattr(fast.result, "warnings", []) or [])
     if warned:
         # what `sadacs simulate` would have printed: the run left the method's validity envelope
-        notes.append("The fast solver's run warned (its validity envelope; `counters.envelope`): "
+        notes.append("The fast solver's run warned (what `sadacs simulate` prints; the envelope's indicators "
+                     "are in `counters.envelope`): "
                      + "; ".join(warned) + ".")
     lines += [f"- {n}" for n in notes]
     extremes = None

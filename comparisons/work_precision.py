@@ -126,8 +126,11 @@ def _ref_grid(sc, truth_steps, quick: bool):
     steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
     if not quick:
         steps = [8 * hs, 4 * hs, 2 * hs] + steps
+    # the loose Newton tolerance at the two steps nearest the sample period (the coarsest the
+    # reference takes at the scene's own samples, and one either side of it)
+    loose = [s for s in steps if s <= 2 * hs * (1 + 1e-9)][:2]
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
-                         [(s, 0.9, 1e-5) for s in steps[:2]]:
+                         [(s, 0.9, 1e-5) for s in loose]:
         yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol, "sample": max(st, hs)}
 
 
@@ -188,8 +191,13 @@ def run(path, variant=None, overrides=(), out=None, repeats: int = 3, ref_repeat
         cold = not modes_cache          # the first run also computes Exudyn's component modes
         s_ref = sc
         if settings["sample"] > float(sc.solver.step) * (1 + 1e-9):
-            s_ref = load_scenario(path, [*overrides, f"solver.step={settings['sample']:.10g}",
-                                         f"reference.step={settings['step']:.10g}"], variant)
+            try:
+                s_ref = load_scenario(path, [*overrides, f"solver.step={settings['sample']:.10g}",
+                                             f"reference.step={settings['step']:.10g}"], variant)
+            except ValueError as e:         # (e.g. a duration that is no whole number of that step)
+                points.append({"code": "exudyn", **settings, "error": np.nan, "wall_s": np.nan,
+                               "status": f"invalid: {e}"[:200]})
+                continue
         try:
             for _ in range(ref_repeats):
                 r = run_reference(s_ref, step=settings["step"], settings=opts, use_cache=False,

@@ -518,9 +518,10 @@ def run(ap, argv=None) -> int:
         _one_variant(args)
         return args.func(args)
     except (KeyboardInterrupt, SystemError) as e:   # Ctrl-C in a command without its own handling
-        from .simulate import by_interrupt
-        if not by_interrupt(e):                      # (inside numba's dispatcher it is a SystemError)
-            raise
+        if not isinstance(e, KeyboardInterrupt):
+            from .simulate import by_interrupt
+            if not by_interrupt(e):                  # (inside numba's dispatcher it is a SystemError)
+                raise
         print(f"{getattr(args, 'command', None) or 'sadacs'}: interrupted (outputs are written whole or not at all; "
               f"a compare folder holds report.md and summary.json only once complete)", file=sys.stderr)
         return 130

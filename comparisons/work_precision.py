@@ -15,7 +15,7 @@ the flexible-part headline metric (``comparisons.metrics.headline`` of the flexi
   invocation costs: merge, eigensolutions, mode updates and the loop all included), median of
   ``--repeats`` (spread = max / min);
 * **reference**: Exudyn's generalised-alpha at several steps, spectral radii and Newton
-  tolerances: the integrators this model admits. Its hinges are joints, i.e. algebraic
+  tolerances (1e-8; 1e-5 and 1e-3 at the steps next to the sample period): the integrators this model admits. Its hinges are joints, i.e. algebraic
   constraints, and Exudyn's explicit solvers (RK44, ODE23, DOPRI5 with step control) are "in
   general only applicable for systems without constraints (i.e., no joints!)" (Exudyn docs,
   ExplicitSolvers.rst). Wall time = the run (scene build and integration) with Exudyn's component
@@ -126,11 +126,12 @@ def _ref_grid(sc, truth_steps, quick: bool):
     steps = sorted({s for s in runs if hs * (1 + 1e-9) >= s >= 2 * truth_steps[-1] * (1 - 1e-9)}, reverse=True)
     if not quick:
         steps = [8 * hs, 4 * hs, 2 * hs] + steps
-    # the loose Newton tolerance at the two steps nearest the sample period (the coarsest the
-    # reference takes at the scene's own samples, and one either side of it)
+    # loose Newton tolerances at the two steps nearest the sample period (the coarsest the
+    # reference takes at the scene's own samples, and the one above it): at full paper-tree-slew
+    # 1e-5 there was the fastest reference at the fast solver's errors (1.9 s against 2.4 s)
     loose = [s for s in steps if s <= 2 * hs * (1 + 1e-9)][:2]
     for st, rho, tol in [(s, 0.9, 1e-8) for s in steps] + [(s, 0.6, 1e-8) for s in steps] + \
-                         [(s, 0.9, 1e-5) for s in loose]:
+                         [(s, 0.9, t) for t in (1e-5, 1e-3) for s in loose]:
         yield {"step": st, "spectral_radius": rho, "relative_tolerance": tol, "sample": max(st, hs)}
 
 

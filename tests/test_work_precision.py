@@ -95,5 +95,6 @@ def test_the_reference_grid_lists_the_steps_the_reference_runs_at():
         assert abs(g["sample"] / g["step"] - round(g["sample"] / g["step"])) < 1e-9   # whole steps per sample
     assert max(g["step"] for g in _ref_grid(sc, [2e-3, 1e-3, 5e-4], quick=True)) == pytest.approx(0.01)
     # the loose Newton tolerance at the steps next to the sample period, not at the coarsest
-    assert sorted(g["step"] for g in grid if g["relative_tolerance"] == 1e-5) == pytest.approx([0.01, 0.02])
+    for tol in (1e-5, 1e-3):
+        assert sorted(g["step"] for g in grid if g["relative_tolerance"] == tol) == pytest.approx([0.01, 0.02])
     assert len(grid) == len({(g["step"], g["spectral_radius"], g["relative_tolerance"]) for g in grid})

@@ -15,12 +15,12 @@ the flexible-part headline metric (``comparisons.metrics.headline`` of the flexi
   invocation costs: merge, eigensolutions, mode updates and the loop all included), median of
   ``--repeats`` (spread = max / min);
 * **reference**: Exudyn's generalised-alpha at several steps, spectral radii and Newton
-  tolerances (1e-8; 1e-5 and 1e-3 at the steps next to the sample period): the integrators this model admits. Its hinges are joints, i.e. algebraic
-  constraints, and Exudyn's explicit solvers (RK44, ODE23, DOPRI5 with step control) are "in
-  general only applicable for systems without constraints (i.e., no joints!)" (Exudyn docs,
-  ExplicitSolvers.rst). Wall time = the run (scene build and integration) with Exudyn's component
-  modes already computed (warm), median of ``--ref-repeats``; the first run's cold time (modes
-  included) is kept too.
+  tolerances (1e-8; 1e-5 and 1e-3 at the steps next to the sample period): the integrators this
+  model admits. Its hinges are joints, i.e. algebraic constraints, and Exudyn's explicit solvers
+  (RK44, ODE23, DOPRI5 with step control) are "in general only applicable for systems without
+  constraints (i.e., no joints!)" (Exudyn docs, ExplicitSolvers.rst). Wall time = the run (scene
+  build and integration) with Exudyn's component modes already computed (warm), median of
+  ``--ref-repeats``; the first run's cold time (modes included) is kept too.
 
 Outputs (``--out``, default ``reports/work-precision/<scenario>``): ``points.csv`` (every run: code,
 settings, error, times), ``fronts.png`` (log-log error against warm wall time, both Pareto

@@ -387,6 +387,46 @@ class ExudynScene:
     info: dict = field(default_factory=dict)
 
 
+def _ring_masses(system, ring_mass: float) -> dict:
+    """Per rigid body, the ring bodies' point masses its hinges put at its ports: [(mass, point in
+    the component frame), ...]. A ring's centre is the hinge point, which is fixed in the parent
+    body, so its mass moves exactly as a point mass of the parent there would: taking it off the
+    parent's mass properties (:func:`_without_point_masses`) leaves only the rings' own rotational
+    inertia as the model's addition. (On a three-axis rigid tree of 3-50 kg bodies the rings had
+    moved the hinge angles by 4e-5 rad from sadacs' and Pinocchio's, converged in the step; a
+    flexible parent keeps them: its ports are nodes of the reduced model.)"""
+    out: dict = {}
+    for hd in system.hinges:
+        n_rings = int(np.count_nonzero(hd.free)) - 1
+        if n_rings > 0 and system.comps[hd.p_body].rigid:
+            pt = np.asarray(system.comps[hd.p_body].interface_points[hd.port], float)
+            out.setdefault(hd.p_body, []).append((n_rings * ring_mass, pt))
+    return out
+
+
+def _without_point_masses(mass: float, com: np.ndarray, inertia: np.ndarray, points) -> tuple:
+    """(mass, com, inertia about the com) of a rigid body from which the point masses ``points``
+    [(m, x), ...] are taken off, so that it and the point masses have the given properties. Left
+    as given if that would leave it without a positive mass or a positive definite inertia."""
+    if not points:
+        return mass, com, inertia
+    E = np.eye(3)
+    I_o = inertia + mass * (com @ com * E - np.outer(com, com))           # about the component origin
+    m, first = mass, mass * com
+    for mp, x in points:
+        m -= mp
+        first = first - mp * x
+        I_o = I_o - mp * (x @ x * E - np.outer(x, x))
+    if not m > 0:
+        return mass, com, inertia
+    c = first / m
+    I_c = I_o - m * (c @ c * E - np.outer(c, c))
+    I_c = 0.5 * (I_c + I_c.T)
+    if np.linalg.eigvalsh(I_c)[0] <= 0:
+        return mass, com, inertia
+    return m, c, I_c
+
+
 def _poses(system: System, angles: np.ndarray, at_rest: bool = False):
     """Initial pose (R, r) and velocity (v, w), N frame, of every body's component frame, and of
     the hinge points, at ``angles``; velocities and rates from the scenario (free axes only)
@@ -463,13 +503,15 @@ def build_exudyn(system_or_scenario, angles=None, n_modes: dict | int | None = N
     mbs = SC.AddSystem()
     R, r, v, w, hinge_point = _poses(system, angles, at_rest)
 
+    rings_on = _ring_masses(system, ring_mass)
     bodies: list = [None] * system.n_bodies
     for b in system.order:
         body = sc.bodies[b]
         comp = system.comps[b]
         if comp.rigid:
-            inertia = RigidBodyInertia(mass=comp.mass, inertiaTensor=np.asarray(comp.inertia, float),
-                                       com=np.asarray(comp.com, float), inertiaTensorAtCOM=True)
+            m_b, c_b, I_b = _without_point_masses(comp.mass, np.asarray(comp.com, float),
+                                                  np.asarray(comp.inertia, float), rings_on.get(b, []))
+            inertia = RigidBodyInertia(mass=m_b, inertiaTensor=I_b, com=c_b, inertiaTensorAtCOM=True)
             d = mbs.CreateRigidBody(name=body.name, referencePosition=list(r[b]),
                                     referenceRotationMatrix=R[b], initialVelocity=list(v[b]),
                                     initialAngularVelocity=list(w[b]), inertia=inertia,

@@ -293,3 +293,28 @@ def test_weak_spring_against_merge():
     sm = system_modes(merge(system, None, springs=True), system)
     lm = linearized_frequencies(system)
     assert np.abs(lm.flexible_hz[:10] / sm.hz[:10] - 1).max() < 1e-6
+
+
+def test_the_rings_point_masses_are_taken_off_their_rigid_parent():
+    """A ring body's centre is the hinge point, fixed in the parent: the parent's mass properties
+    without the rings' point masses, plus those point masses, are the parent's given ones (mass,
+    centre of mass and inertia about the origin), so the rings add only their own rotational
+    inertia (they had moved a three-axis rigid tree's hinge angles by 4e-5 rad)."""
+    from reference.exudyn_model import _without_point_masses
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 3))
+    I_c, com, m = A @ A.T + 2 * np.eye(3), rng.normal(size=3), 5.0
+    pts = [(1e-4, rng.normal(size=3)), (2e-4, rng.normal(size=3))]
+    m2, c2, I2 = _without_point_masses(m, com, I_c, pts)
+    E = np.eye(3)
+
+    def about_origin(mass, c, I):
+        return I + mass * (c @ c * E - np.outer(c, c))
+    total_m = m2 + sum(p for p, _ in pts)
+    total_first = m2 * c2 + sum(p * x for p, x in pts)
+    total_I = about_origin(m2, c2, I2) + sum(p * (x @ x * E - np.outer(x, x)) for p, x in pts)
+    assert total_m == pytest.approx(m, rel=1e-15)
+    np.testing.assert_allclose(total_first, m * com, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(total_I, about_origin(m, com, I_c), rtol=0, atol=1e-13)
+    # a body the point masses would leave without mass is left as it is
+    assert _without_point_masses(1e-5, com, I_c, pts)[0] == 1e-5

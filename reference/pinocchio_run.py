@@ -20,7 +20,7 @@ import pinocchio as pin
 from sadacs.rotations import log_so3, matrix_to_quat
 from sadacs.scenario import Scenario
 from sadacs.results import SimulationResult
-from sadacs.scene import Scene
+from sadacs.scene import Scene, stage_times
 
 from .pinocchio_model import (body_poses, build_pinocchio_model, fext_to_pin, q_from_pin, q_to_pin,
                               v_from_pin, v_to_pin)
@@ -75,7 +75,7 @@ def run_rigid(sc: Scenario, substeps: int = 8, cache_dir=None) -> SimulationResu
         sub = [(a + j * (b - a) / substeps, (b - a) / substeps) for a, b in zip(edges[:-1], edges[1:])
                for j in range(substeps)]
         for ta, hs in sub:
-            U = sim.u_open(np.array([ta, ta + 0.5 * hs, np.nextafter(ta + hs, -np.inf)])) + u_ctrl
+            U = sim.u_open(stage_times(ta, hs, sim.opts.step)) + u_ctrl
             k1v = vp
             k1a = accel(qp, vp, U[0])
             q2 = pin.integrate(model, qp, 0.5 * hs * k1v)

@@ -87,6 +87,25 @@ def spin_up_reached(sc):
     return cmd, float(command_value(cmd, np.array([sc.solver.duration]))[1][0])
 
 
+#: the loads of an interval's first and last RK stages are read this far (x the sample period)
+#: inside it, so that a profile's value at a breakpoint that ends the interval is the one from the
+#: interval's side: more than the 1e-9 within which a breakpoint counts as on a sample time
+#: (:meth:`Scene.segment_ends`). ``nextafter`` of the end was not enough: ``t_k + j hs + hs`` rounds
+#: to either side of a sample time, and a bang-bang's switch at one was read from its far side by
+#: whichever substep count rounded past it (a rate error of 3e-5-1e-4 rad/s after the switch,
+#: erratic in the substeps; first order in them for a switch inside a sample, split there)
+STAGE_EDGE = 4e-9
+
+
+def stage_times(a, hs, h):
+    """The RK stage times of the (sub)step [a, a + hs] of a sample period h at which the loads are
+    read: its start and end moved :data:`STAGE_EDGE` h inside (at most a tenth of hs), and its
+    middle. ``a`` may be an array (the stages on a new last axis)."""
+    d = min(STAGE_EDGE * h, 0.1 * hs)
+    a = np.asarray(a, float)
+    return np.stack([a + d, a + 0.5 * hs, a + hs - d], axis=-1)
+
+
 class _StepBreakpoints(dict):
     """step index -> the breakpoints inside that step; a step without any reads as ``[]``."""
 
@@ -166,7 +185,7 @@ class Scene:
         h = self.opts.step
         hs = h / nsub
         base = times[k0:k1, None] + hs * np.arange(nsub)[None, :]
-        T3 = np.stack([base, base + 0.5 * hs, np.nextafter(base + hs, -np.inf)], axis=-1)
+        T3 = stage_times(base, hs, h)
         U3 = self.u_open(T3.ravel()).reshape(k1 - k0, nsub, 3, self.n_in)
         cmds = [command_value(c.command, times[k0:k1]) if c.kind == "gimbal_pd" and c.sampled else None
                 for c in self.sc.controllers]

@@ -59,7 +59,7 @@ from .modes import system_modes
 from .results import SimulationFailed, SimulationInterrupted, SimulationResult, write_table  # noqa: F401 (the public names' old home)
 from .rotations import quat_to_matrix
 from .scenario import Scenario
-from .scene import Scene, initial_state, rigid_tree  # noqa: F401 (likewise)
+from .scene import Scene, initial_state, rigid_tree, stage_times  # noqa: F401 (likewise)
 from .system import System
 
 _log = logging.getLogger("sadacs")       # progress of long work (the CLI shows INFO on stderr)
@@ -540,13 +540,14 @@ class Simulator(Scene):
                         hs = (b - a) / nsub
                         for j in range(nsub):
                             a_j = a + j * hs
-                            T = np.array([a_j, a_j + 0.5 * hs, np.nextafter(a_j + hs, -np.inf)])
+                            T = stage_times(a_j, hs, h)
                             q, v = rb_step(q, v, self.u_open(T) + (u_stage(a_j - times[k]) if passive else u_rb), hs)
                         self.counters["rhs_evals"] += 4 * nsub
                         if fb is not None:
                             w_b = inl(q, v)
-                            u_a = self.u_open(np.array([a]))[0] + u_ctrl + w_a
-                            u_b = self.u_open(np.array([np.nextafter(b, -np.inf)]))[0] + u_ctrl + w_b
+                            Tab = stage_times(a, b - a, h)          # (the interval's ends, read inside it)
+                            u_a = self.u_open(Tab[:1])[0] + u_ctrl + w_a
+                            u_b = self.u_open(Tab[2:])[0] + u_ctrl + w_b
                             w_a = w_b
                             if passive:
                                 sp_b = self._spring_rigid(q, v)

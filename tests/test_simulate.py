@@ -472,3 +472,23 @@ def test_a_body_that_cannot_deform_is_said():
     w0 = Simulator(load_scenario(still, ["components.beam.fixed_interface_modes=0"]), cache_dir=False).setup_warnings
     assert len(w0) == 1 and "cannot deform" in w0[0] and "components.beam.fixed_interface_modes" in w0[0]
     assert Simulator(load_scenario(still), cache_dir=False).setup_warnings == []
+
+
+@pytest.mark.parametrize("start", [0.5, 0.50025], ids=["switch-on-a-sample", "switch-inside-a-sample"])
+def test_a_bang_bang_switch_is_read_from_the_side_of_each_step(start):
+    """hub-plate's rigid tree under its bang-bang torque, 1 ms samples (the switch at 1.5 s: on a
+    sample time, or a quarter of a sample later, where the step is split): 1, 2 and 4 rigid substeps
+    agree with 32 to rounding through the switch. The loads' end stage was read at ``nextafter``
+    of the end, and ``t_k + j hs + hs`` rounds to either side of a sample time: the switch was
+    read from its far side by some substep counts (1.1e-4 rad/s with 4 here), and to first order
+    in the substeps inside a sample (3.3e-4, 1.6e-4, 7.4e-5 with 1, 2, 4)."""
+    sc = lambda n: load_scenario(HUB_PLATE, [f"loads.0.profile.start={start}", "solver.flexible=false",  # noqa: E731
+                                       "loads.0.profile.duration=2.0", "solver.step=0.001",
+                                       "solver.duration=2.0", f"solver.rigid_substeps={n}",
+                                       'outputs.channels=["hinge.shoulder.rate2"]'], "ci")
+    runs = {n: Simulator(sc(n)).run(progress=False).to_frame() for n in (1, 2, 4, 32)}
+    col = "hinge.shoulder.rate2"
+    err = {n: np.abs(runs[n][col].to_numpy() - runs[32][col].to_numpy()).max() for n in (1, 2, 4)}
+    scale = np.abs(runs[32][col].to_numpy()).max()
+    # (this rigid tree is smooth enough between the switches that RK4 is exact to rounding)
+    assert max(err.values()) < 1e-10 * scale, (err, scale)

@@ -18,6 +18,7 @@ with the new mass matrix, ``eta' = S'^T sum_b L_b'^T M_b z_b``.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -169,6 +170,11 @@ class FlexibleModel:
     disc: dict | None = None
     X: np.ndarray | None = None     # (nx, n_in) residual flexibility G_res B (eq 23), None without it
 
+    @functools.cached_property
+    def omega2(self) -> np.ndarray:
+        """omega^2 (r,), kept: the validity envelope reads it at every sample, the carry at each update."""
+        return self.omega ** 2
+
     @property
     def r(self) -> int:
         return len(self.omega)
@@ -185,7 +191,7 @@ class FlexibleModel:
 
     def energy(self, eta: np.ndarray, v: np.ndarray) -> float:
         """Modal energy 0.5 sum(v^2 + omega^2 eta^2) (J, mass-normalised modes)."""
-        return 0.5 * float(v @ v + (self.omega ** 2) @ (eta ** 2))
+        return 0.5 * float(v @ v + self.omega2 @ (eta ** 2))
 
 
 def component_damping(comps, reference_interface, zeta: float) -> np.ndarray:
@@ -479,7 +485,7 @@ def map_state(old: FlexibleModel, new: FlexibleModel, comps, eta, v, u=None, car
     about_eq = carry == "deviation" and u is not None and old.r > 0
     eta = np.asarray(eta, float)
     v = np.asarray(v, float)
-    w2o, w2n = old.omega ** 2, new.omega ** 2
+    w2o, w2n = old.omega2, new.omega2
     eq_old, eq_new, vd_old, vd_new = np.zeros(old.r), np.zeros(new.r), np.zeros(old.r), np.zeros(new.r)
     if about_eq:
         eq_old = (old.Bm @ u) / np.maximum(w2o, 1e-300)

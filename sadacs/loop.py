@@ -159,8 +159,9 @@ def run_samples(k_first, k_stop, N, h, nsub, times,
                 updates_enabled, merge_free, thr,
                 env_on, P_env, env, inl_rows, inl_c0, env_w2):
     """Samples k_first .. k_stop - 1 (sample N only records). Mutates q, v, eta, etad, u_prev,
-    u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max, integral of rate^2 x vibration share dt]). Returns (code, k, steps done): the
-    code says why it returned (module constants) and k at which sample. ``inl_rows``: the rigid
+    u_rate, out, mom_state ([ke_max, gimbal-torque impulse]), env ([rate_max, flexrot_max, the
+    integral of rate^2 x vibration share dt]). Returns (code, k, steps done): the code says why it
+    returned (module constants) and k at which sample. ``inl_rows``: the rigid
     rows of the bodies whose velocity-product fields are FB inputs from column ``inl_c0``
     (:mod:`sadacs.inertial`; empty: none)."""
     nv = v.shape[0]

@@ -105,14 +105,13 @@ ENVELOPE_RATE_RATIO = 0.3
 #: free vibration's rms difference is about that phase / sqrt(3) while it is small. A beam kicked
 #: on a hub spinning at 5, 10 and 25 rad/s (0.048, 0.096 and 0.24 x its first frequency, no rate
 #: warning): phase 0.24, 0.96 and 5.97 rad after 2 s, flexible-part error 0.088, 0.35 and 0.91
-#: against the reference (0.37 x the phase while it is small; damping 0.005). ``spin_phase_rad`` integrates the fastest flexible body's rate squared times
-#: the share of the FB's motion that is free vibration (about the quasi-static response to the
-#: input, which does not drift), over twice the FB's first frequency: a bound (no drift along the
-#: rotation axis). The warning starts at 0.1 rad; the library reads 6e-5-0.012 on the paper
+#: against the reference (0.37 x the phase while it is small; damping 0.005). ``spin_phase_rad``
+#: integrates the fastest flexible body's rate squared times the share of the FB's motion that is
+#: free vibration (about the quasi-static response to the input, which does not drift), over twice
+#: the FB's first frequency: a bound (no drift along the rotation axis). The warning starts at 0.1 rad; the library reads 6e-5-0.012 on the paper
 #: scenes, 0.003 on the spin-up beam (ci; its deformation is quasi-static), 0.67-1.46 on
 #: spinning-panels (errors 0.05-0.08: its panels vibrate mostly along the spin axis)
 ENVELOPE_SPIN_PHASE = 0.1
-_NO_BM, _NO_W2 = np.zeros((0, 0)), np.zeros(0)
 #: flexible models kept in a shared (sweep) mode cache, oldest dropped first
 SHARED_MODES_MAX = 64
 #: the bodies' structural damping matrices (damping_model "components"), per system's components and ratio
@@ -487,9 +486,8 @@ class Simulator(Scene):
                         env_acc[1] = max(env_acc[1], float(np.abs(y[:nf]).max()))
                     env_acc[0] = max(env_acc[0], spd)
                     if k < N:
-                        env_acc[2] += spd * spd * h * _loop._vibration_share(
-                            fb is not None, fb.Bm if fb is not None else _NO_BM, np.asarray(u_prev, float),
-                            eta, etad, fb.omega ** 2 if fb is not None else _NO_W2)
+                        # (P_env: an FB is there)
+                        env_acc[2] += spd * spd * h * _loop._vibration_share(True, fb.Bm, u_prev, eta, etad, fb.omega2)
                 if k == N:
                     break
                 u_ctrl = self.control_from_state(k - k0, cmds, q, v, y, yd) if has_ctrl else u_hold
@@ -678,7 +676,7 @@ class Simulator(Scene):
             fp["has_mom"], MOMENTUM_EVERY, fp["mom_ref"], mom_state, MOMENTUM_TOL, ENERGY_GROWTH,
             bool(self.updates_enabled), np.ascontiguousarray(merge_free, dtype=float), float(thr),
             fp["env_on"], fp["P_env"], env_acc, self.inl_rows, self.plant.inputs.i_inertial,
-            fb.omega ** 2 if fb is not None else fp["no_fb"][0])
+            fb.omega2 if fb is not None else fp["no_fb"][0])
         if not _loop.run_samples.overloads:        # (a dict: `.signatures` builds a list, 30 us)
             self._load_loop(args)
         res = _loop.run_samples(*args)
